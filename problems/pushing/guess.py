@@ -1,0 +1,107 @@
+"""A sensible start point: the slider eased from start to goal, the pusher touching it from behind.
+
+The slider's pose follows the smoothstep ``s(tau) = 3 tau^2 - 2 tau^3`` from start to goal
+(at rest at both ends); the pusher sits on the slider's boundary on the side opposite the
+direction of travel (from knot 1 on; knot 0 is the scenario's start). Velocities are the
+forward differences of positions, controls the forward differences of pusher velocities
+(clipped to u_max). Contact forces start at zero; the auxiliary variables (gaps, slips,
+simplex weights, friction directions and speeds) are set consistently with that motion.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from problems import geometry as geo
+from problems.mpcc import MPCC
+from problems.pushing.model import SliderModel
+
+
+def _behind_point(model: SliderModel, direction_body: np.ndarray) -> np.ndarray:
+    """Boundary point of the polygon along ``-direction_body`` from the centre of mass (m)."""
+    ray = -direction_body / np.linalg.norm(direction_body)
+    rho = min(
+        float(model.n[k] @ model.V[k]) / float(model.n[k] @ ray) for k in range(model.M) if model.n[k] @ ray > 1e-12
+    )
+    return rho * ray
+
+
+def slider_and_pusher_path(model: SliderModel) -> np.ndarray:
+    """Knot states (N+1, 10) of the eased motion described in the module docstring."""
+    sc = model.scenario
+    N, h = sc.knots, sc.dt
+    start, goal = np.asarray(sc.start), np.asarray(sc.goal)
+    tau = np.linspace(0.0, 1.0, N + 1)
+    ease = 3 * tau**2 - 2 * tau**3
+    pose = start + ease[:, None] * (goal - start)
+    travel = goal[:2] - start[:2]
+    if np.linalg.norm(travel) < 1e-9:  # pure rotation: approach from where the pusher starts
+        travel = start[:2] - np.asarray(sc.pusher_start)
+        if np.linalg.norm(travel) < 1e-9:
+            travel = np.array([1.0, 0.0])
+    pusher = np.empty((N + 1, 2))
+    pusher[0] = sc.pusher_start
+    for n in range(1, N + 1):
+        R = geo.rot(pose[n, 2])
+        pusher[n] = pose[n, :2] + R @ _behind_point(model, R.T @ travel)
+    X = np.zeros((N + 1, 10))
+    X[:, 0:3], X[:, 3:5] = pose, pusher
+    X[:-1, 5:8] = np.diff(pose, axis=0) / h
+    X[:-1, 8:10] = np.diff(pusher, axis=0) / h
+    X[-1, 5:8] = 0.0 if sc.rest_at_goal else X[-2, 5:8]
+    return X
+
+
+def initial_guess(mpcc: MPCC, model: SliderModel, overrides: dict[str, np.ndarray] | None = None) -> np.ndarray:
+    """Full start vector for ``mpcc``; ``overrides`` replaces named blocks (e.g. ``{"X": ...}``)."""
+    meta, blocks = mpcc.meta, mpcc.blocks
+    N, h, colloc = meta["knots"], meta["dt"], meta["transcription"] == "collocation"
+    overrides = dict(overrides or {})
+    unknown = set(overrides) - set(blocks)
+    if unknown:
+        raise ValueError(f"guess: unknown block(s) {sorted(unknown)}; blocks are {sorted(blocks)}")
+    X = np.asarray(overrides.get("X", slider_and_pusher_path(model)), float)
+    x0 = np.zeros(mpcc.nx)
+
+    def put(name: str, value: np.ndarray) -> None:
+        b = blocks[name]
+        x0[b.start : b.start + b.size] = np.broadcast_to(value, b.shape).ravel()
+
+    put("X", X)
+    U = np.clip(np.diff(X[:, 8:10], axis=0) / h, -model.scenario.u_max, model.scenario.u_max)
+    put("U", np.vstack([U, U[-1:]]) if colloc else U)
+
+    xsym = ca.SX.sym("x", 10)
+    d, c, w = model.side_coordinates(xsym)
+    geom = ca.Function("geom", [xsym], [d, c, w])
+    vel = ca.Function("vel", [xsym], [ca.horzcat(*model.support_velocities(xsym)).T])
+    mids = (X[:-1] + X[1:]) / 2
+    if colloc:
+        cp = np.empty((2 * N + 1, 10))
+        cp[0::2], cp[1::2] = X, mids
+        fric, nonpen = cp, cp
+    else:
+        cp, fric, nonpen = X[:-1], X[1:], X
+    gaps, slips = [], []
+    for x in cp:
+        dd, cc, ww = (np.asarray(v).ravel() for v in geom(x))
+        gaps.append(np.maximum(np.abs(dd), np.abs(cc) - model.L / 2))
+        slips.append(np.abs(ww))
+    put("gap", np.array(gaps))
+    put("slip", np.array(slips))
+    weights = np.zeros((len(nonpen), model.M))
+    for j, x in enumerate(nonpen):
+        weights[j, int(np.argmax(np.asarray(geom(x)[0]).ravel()))] = 1.0
+    put("w", weights)
+    dirs, speeds = [], []
+    for x in fric:
+        v = np.asarray(vel(x))
+        s = np.linalg.norm(v, axis=1)
+        dirs.append(np.where(s[:, None] > 1e-9, v / np.maximum(s, 1e-300)[:, None], 0.0).ravel())
+        speeds.append(s)
+    put("fdir", np.array(dirs))
+    put("speed", np.array(speeds))
+    for name, value in overrides.items():
+        put(name, np.asarray(value, float))
+    return np.clip(x0, mpcc.lbx, mpcc.ubx)

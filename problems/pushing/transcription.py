@@ -1,0 +1,273 @@
+"""The pushing task as an MPCC: Euler direct transcription or Hermite-Simpson collocation.
+
+Contact model (exact for any convex polygon; a point that satisfies it with zero
+relaxation is physically valid), at every contact point c (Euler: knots 0..N-1, where the
+forces act over [t_n, t_{n+1}]; collocation: knots 0..N and interval midpoints, forces
+linear in time between knots), for every side k:
+
+    lambda_k >= 0,  |f_k| <= mu_p lambda_k                        (friction cone)
+    gap_k >= |d_k|,  gap_k >= |c_k| - L_k/2                      (gap_k = 0  <=>  on segment k)
+    slip_k >= h |w_k|                           (sliding distance over a knot spacing h, m)
+    0 <= lambda_k  perp  gap_k >= 0,   0 <= lambda_k  perp  slip_k >= 0
+
+so a side can push only while the pusher lies on that side's segment and does not slide
+along it (seed III.C-D). Non-penetration at every knot (and midpoint): the pusher is
+outside the convex polygon iff ``max_k d_k >= 0``, written exactly and smoothly with
+simplex weights ``w >= 0, sum_k w_k = 1, sum_k w_k d_k >= 0``. The slacks ``gap`` and
+``slip`` have finite upper bounds (:func:`workspace_bounds`): a workspace limit.
+
+Table friction at support point i, ``f_i = -mu_t N_i d_i`` with direction variables
+``d_i`` (world frame) tied to the point velocity v_i:
+
+* ``friction="seed"`` (seed VI.A): ``v_i = d_i s_i, |d_i|^2 <= 1, s_i = |v_i|_delta`` with
+  ``|v|_delta = sqrt(|v|^2 + delta^2)``. The seed's ``|v_i|`` is not differentiable at 0.
+  Exact alternatives were measured here and fail: ``s_i^2 = |v_i|^2`` has a zero gradient at
+  rest (Ipopt: singular steps at every stage), and ``s_i = d_i . v_i`` hides the unrelaxed
+  complementarity ``s_i (1 - |d_i|^2) = 0``. So the seed formulation smooths the speed:
+  ``d_i = v_i / |v_i|_delta`` is the regularised Coulomb law, exact as delta -> 0, whose
+  effect (creep below ~delta, no true sticking) the fidelity replay measures against
+  exact Coulomb friction. Default delta = ``SPEED_SMOOTHING`` = 1e-3 m/s.
+* ``friction="complementarity"`` (maximum dissipation): ``v_i = gamma_i d_i``,
+  ``0 <= gamma_i perp 1 - |d_i|^2 >= 0``; these pairs join the MPCC's pairs.
+
+With complementarity ``v_i != 0`` forces ``d_i = v_i/|v_i|`` and ``v_i = 0`` leaves ``d_i``
+anywhere in the unit disk (static friction). Where the task fixes the slider's velocity to zero
+(the start, and the goal with ``rest_at_goal``) the link rows would have zero gradient, so
+there the friction is simply static: ``|d_i|^2 <= 1``. With Euler the friction of step n is tied to the
+velocity at the END of the step, ``v_{n+1}`` (as time-stepping methods do): tied to the
+start, a slider at rest would get free friction and the optimiser would use the table to
+push.
+
+Dynamics. Euler (seed IV.A), with friction implicit in velocity::
+
+    q_{n+1}  = q_n + h v_n,               p_{n+1} = p_n + h vp_n
+    v_{n+1}  = v_n + h a_s(q_n, F_n; friction(v_{n+1})),   vp_{n+1} = vp_n + h u_n
+
+Hermite-Simpson (seed IV.B, first-order-hold controls, midpoint formulas)::
+
+    x_c    = (x_n + x_{n+1})/2 + h (f_n - f_{n+1})/8
+    xdot_c = 3 (x_{n+1} - x_n)/(2h) - (f_n + f_{n+1})/4  =  f(x_c, (u_n+u_{n+1})/2, F_c)
+
+(the seed's printed cubic coefficient ``b`` is inconsistent with these midpoint formulas,
+which follow from the Hermite conditions; we use the midpoint formulas).
+
+Cost (seed IV.A): ``sum_{n<N} (e_n'Q e_n + u_n'R u_n) h + e_N'Q e_N`` with ``e_n`` the slider
+pose error to the goal. Start state fixed; final pose inside the goal tolerance box;
+with ``rest_at_goal`` the slider's final velocity is zero.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import casadi as ca
+import numpy as np
+
+from problems.mpcc import MPCC
+from problems.pushing.model import SliderModel
+from problems.scenario import Scenario
+from problems.variables import VariableLayout
+
+Transcription = Literal["euler", "collocation"]
+Friction = Literal["seed", "complementarity"]
+TRANSCRIPTIONS = ("euler", "collocation")
+SPEED_SMOOTHING = 1e-3  # m/s, delta in |v|_delta = sqrt(|v|^2 + delta^2) (seed friction)
+FRICTIONS = ("seed", "complementarity")
+
+
+class _Constraints:
+    """Accumulates constraint rows with their bounds and complementarity pairs."""
+
+    def __init__(self) -> None:
+        self.g: list[ca.SX] = []
+        self.lb: list[float] = []
+        self.ub: list[float] = []
+        self.G: list[ca.SX] = []
+        self.H: list[ca.SX] = []
+        self.labels: list[str] = []
+
+    def eq(self, e: ca.SX) -> None:
+        self.add(e, 0.0, 0.0)
+
+    def geq(self, e: ca.SX, lo: float = 0.0) -> None:
+        self.add(e, lo, np.inf)
+
+    def add(self, e: ca.SX, lo: float, hi: float) -> None:
+        e = ca.vec(e)
+        self.g.append(e)
+        self.lb += [lo] * e.numel()
+        self.ub += [hi] * e.numel()
+
+    def pair(self, G: ca.SX, H: ca.SX, label: str) -> None:
+        G, H = ca.vec(G), ca.vec(H)
+        self.G.append(G)
+        self.H.append(H)
+        self.labels += [label] * G.numel()
+
+
+def workspace_bounds(scenario: Scenario) -> tuple[float, float]:
+    """Upper bounds of the gap and slip slacks (both m): the pusher's reach.
+
+    An interior-point barrier drives a slack bounded on one side only to infinity, so each
+    gets a generous finite bound. ``reach`` bounds every |d_k| and |c_k|: the pusher stays
+    within ``reach`` of each side's line (a workspace limit far beyond any push here);
+    the slip slack (sliding distance per knot spacing) gets the same bound.
+    """
+    radius = float(np.max(np.linalg.norm(np.asarray(scenario.vertices), axis=1)))
+    travel = float(np.linalg.norm(np.subtract(scenario.goal[:2], scenario.start[:2])))
+    offset = float(np.linalg.norm(np.subtract(scenario.pusher_start, scenario.start[:2])))
+    reach = 2.0 * (2 * radius + travel + offset)
+    return reach, reach
+
+
+def build(
+    scenario: Scenario,
+    transcription: Transcription = "euler",
+    friction: Friction = "seed",
+    knots: int | None = None,
+    guess: dict[str, np.ndarray] | None = None,
+    speed_smoothing: float = SPEED_SMOOTHING,
+) -> MPCC:
+    """Build the pushing MPCC of a scenario. ``guess`` overrides blocks of the start point;
+    ``speed_smoothing`` is delta (m/s) of the seed friction's ``|v|_delta``."""
+    if not speed_smoothing > 0:
+        raise ValueError(f"speed_smoothing: must be > 0 m/s, got {speed_smoothing!r}")
+    if transcription not in TRANSCRIPTIONS:
+        raise ValueError(f"transcription: {transcription!r} is not one of {TRANSCRIPTIONS}")
+    if friction not in FRICTIONS:
+        raise ValueError(f"friction: {friction!r} is not one of {FRICTIONS}")
+    if knots is not None:
+        scenario = scenario.with_(knots=int(knots))
+    model = SliderModel(scenario)
+    N, M, S, h = scenario.knots, model.M, model.S, scenario.dt
+    colloc = transcription == "collocation"
+    n_force = N + 1 if colloc else N  # knots carrying contact forces
+    n_fric = 2 * N + 1 if colloc else N  # points carrying friction variables
+    n_cp = 2 * N + 1 if colloc else N  # contact points (complementarity)
+    n_np = 2 * N + 1 if colloc else N + 1  # non-penetration points
+
+    # ------------------------------------------------------------------ variables
+    V = VariableLayout()
+    X = V.add("X", N + 1, 10)
+    U = V.add("U", N + 1 if colloc else N, 2, -scenario.u_max, scenario.u_max)
+    LAM = V.add("lam", n_force, M, 0.0, np.inf)
+    FT = V.add("ft", n_force, M)
+    reach, slip_max = workspace_bounds(scenario)
+    GAP = V.add("gap", n_cp, M, 0.0, reach)
+    SLIP = V.add("slip", n_cp, M, 0.0, slip_max)
+    W = V.add("w", n_np, M, 0.0, 1.0)
+    DIR = V.add("fdir", n_fric, 2 * S, -1.0, 1.0)
+    SPD = V.add("speed", n_fric, S, 0.0, np.inf)
+    x_start = np.r_[scenario.start, scenario.pusher_start, np.zeros(5)]
+    V.bound("X", (0, slice(None)), x_start, x_start)
+    goal, tol = np.asarray(scenario.goal), np.asarray(scenario.goal_tolerance)
+    V.bound("X", (N, slice(0, 3)), goal - tol, goal + tol)
+    if scenario.rest_at_goal:
+        V.bound("X", (N, slice(5, 8)), 0.0, 0.0)
+
+    C = _Constraints()
+    xs = [X[n, :].T for n in range(N + 1)]
+
+    def contact(c: int, x: ca.SX, lam: ca.SX, ft: ca.SX) -> None:
+        d, cc, w = model.side_coordinates(x)
+        gap, slip = GAP[c, :].T, SLIP[c, :].T
+        C.geq(gap - d)
+        C.geq(gap + d)
+        C.geq(gap - cc + model.L / 2)
+        C.geq(gap + cc + model.L / 2)
+        C.geq(slip - h * w)
+        C.geq(slip + h * w)
+        C.geq(model.mu_p * lam - ft)
+        C.geq(model.mu_p * lam + ft)
+        C.pair(lam, gap, f"contact[{c}]")
+        C.pair(lam, slip, f"noslip[{c}]")
+
+    def outside(j: int, x: ca.SX) -> None:
+        d, _, _ = model.side_coordinates(x)
+        C.geq(ca.dot(W[j, :].T, d))
+        C.eq(ca.sum1(W[j, :].T) - 1.0)
+
+    def friction_link(j: int, x: ca.SX, at_rest: bool = False) -> ca.SX:
+        fdir = ca.reshape(DIR[j, :], 2, S).T  # S x 2
+        if at_rest:  # velocity fixed to 0 by the task: static friction anywhere in the disk
+            V.bound("speed", (j, slice(None)), 0.0, 0.0)
+            for i in range(S):
+                C.add(ca.sumsqr(fdir[i, :]), -np.inf, 1.0)
+            return fdir
+        for i, vi in enumerate(model.support_velocities(x)):
+            di, si = fdir[i, :].T, SPD[j, i]
+            C.eq(vi - di * si)
+            if friction == "seed":
+                C.add(ca.sumsqr(di), -np.inf, 1.0)
+                C.eq(si - ca.sqrt(ca.sumsqr(vi) + speed_smoothing**2))
+            else:
+                C.pair(si, 1.0 - ca.sumsqr(di), f"friction[{j},{i}]")
+        return fdir
+
+    # ------------------------------------------------------------------ dynamics
+    if not colloc:
+        for n in range(N):
+            xn, xn1 = xs[n], xs[n + 1]
+            # friction of step n opposes v_{n+1}
+            fdir = friction_link(n, xn1, at_rest=n == N - 1 and scenario.rest_at_goal)
+            # accelerations: push force at q_n, friction with lever arms at q_{n+1}
+            a = model.acceleration(xn, U[n, :].T, LAM[n, :].T, FT[n, :].T, fdir, x_fric=xn1)
+            C.eq(xn1[0:5] - (xn[0:5] + h * xn[5:10]))
+            C.eq(xn1[5:10] - (xn[5:10] + h * a))
+            contact(n, xn, LAM[n, :].T, FT[n, :].T)
+        for n in range(N + 1):
+            outside(n, xs[n])
+    else:
+
+        def f_at(j: int, x: ca.SX, u: ca.SX, lam: ca.SX, ft: ca.SX) -> ca.SX:
+            rest = j == 0 or (j == 2 * N and scenario.rest_at_goal)
+            return model.state_derivative(x, u, lam, ft, friction_link(j, x, at_rest=rest))
+
+        fk = [f_at(2 * n, xs[n], U[n, :].T, LAM[n, :].T, FT[n, :].T) for n in range(N + 1)]
+        for n in range(N + 1):
+            contact(2 * n, xs[n], LAM[n, :].T, FT[n, :].T)
+            outside(2 * n, xs[n])
+        for n in range(N):
+            xc = (xs[n] + xs[n + 1]) / 2 + h * (fk[n] - fk[n + 1]) / 8
+            lam_c = (LAM[n, :] + LAM[n + 1, :]).T / 2
+            ft_c = (FT[n, :] + FT[n + 1, :]).T / 2
+            uc = (U[n, :] + U[n + 1, :]).T / 2
+            xdot_c = 3 * (xs[n + 1] - xs[n]) / (2 * h) - (fk[n] + fk[n + 1]) / 4
+            C.eq(xdot_c - f_at(2 * n + 1, xc, uc, lam_c, ft_c))
+            contact(2 * n + 1, xc, lam_c, ft_c)
+            outside(2 * n + 1, xc)
+
+    # ------------------------------------------------------------------ objective
+    Q, R = np.diag(scenario.Q), np.diag(scenario.R)
+    err = [xs[n][0:3] - goal for n in range(N + 1)]
+    f = sum(h * (ca.bilin(Q, err[n]) + ca.bilin(R, U[n, :].T)) for n in range(N)) + ca.bilin(Q, err[N])
+
+    mpcc = MPCC(
+        x=V.x,
+        f=f,
+        g=ca.vertcat(*C.g),
+        lbg=np.array(C.lb),
+        ubg=np.array(C.ub),
+        lbx=V.lbx,
+        ubx=V.ubx,
+        x0=V.x0,
+        G=ca.vertcat(*C.G),
+        H=ca.vertcat(*C.H),
+        pair_labels=C.labels,
+        name=f"{scenario.name}/{transcription}/{friction}/N{N}",
+        blocks=V.blocks,
+        meta={
+            "kind": "pushing",
+            "scenario": scenario,
+            "transcription": transcription,
+            "friction": friction,
+            "knots": N,
+            "dt": h,
+            "force_interpolation": "linear" if colloc else "previous",
+        },
+    )
+    from problems.pushing.guess import initial_guess
+
+    mpcc.x0 = initial_guess(mpcc, model, overrides=guess)
+    return mpcc
+

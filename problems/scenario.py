@@ -1,0 +1,301 @@
+"""Pushing scenarios: one TOML file each, validated field by field.
+
+The key names below are a contract (tests and users rely on them)::
+
+    name = "seed"
+    [slider]   vertices (m, CCW, CoM at origin), mass (kg), inertia (kg m^2, optional),
+               support_points (m, optional), support_loads (N, optional)
+    [friction] table, pusher            (Coulomb coefficients, >= 0)
+    [pusher]   start (m, world), u_max (m/s^2 per axis)
+    [task]     start, goal (x, y, theta), goal_tolerance, rest_at_goal, horizon (s), knots
+    [cost]     Q (3 weights on the slider pose error), R (2 weights on u)
+
+Every error is a :class:`ScenarioError` naming the offending field and the fix.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from problems import geometry as geo
+
+SCENARIO_DIR = Path(__file__).with_name("scenarios")
+
+_SCHEMA: dict[str, dict[str, bool] | None] = {
+    # section -> {key: required}; None marks a top-level scalar key
+    "name": None,
+    "description": None,
+    "slider": {"vertices": True, "mass": True, "inertia": False, "support_points": False, "support_loads": False},
+    "friction": {"table": True, "pusher": True},
+    "pusher": {"start": True, "u_max": True},
+    "task": {
+        "start": True,
+        "goal": True,
+        "goal_tolerance": True,
+        "rest_at_goal": False,
+        "horizon": True,
+        "knots": True,
+    },
+    "cost": {"Q": True, "R": True},
+}
+
+
+class ScenarioError(ValueError):
+    """A scenario field is missing or invalid; the message names the field and the fix."""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A fully resolved pushing task (SI units; defaults filled in)."""
+
+    name: str
+    vertices: tuple[tuple[float, float], ...]
+    mass: float
+    inertia: float
+    support_points: tuple[tuple[float, float], ...]
+    support_loads: tuple[float, ...]
+    mu_table: float
+    mu_pusher: float
+    pusher_start: tuple[float, float]
+    u_max: float
+    start: tuple[float, float, float]
+    goal: tuple[float, float, float]
+    goal_tolerance: tuple[float, float, float]
+    rest_at_goal: bool
+    horizon: float
+    knots: int
+    Q: tuple[float, float, float]
+    R: tuple[float, float]
+    description: str = ""
+    source: str = field(default="", compare=False)
+
+    @property
+    def dt(self) -> float:
+        """Knot spacing h = horizon / N (s)."""
+        return self.horizon / self.knots
+
+    def with_(self, **changes: Any) -> Scenario:
+        """A copy with some fields changed (re-validated)."""
+        data = asdict(self) | changes
+        return validate(_to_raw(data), source=self.source)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-JSON form of the resolved scenario."""
+        d = asdict(self)
+        d.pop("source")
+        return {k: (list(map(list, v)) if k in ("vertices", "support_points") else v) for k, v in d.items()}
+
+
+def _to_raw(d: dict[str, Any]) -> dict[str, Any]:
+    return {
+        "name": d["name"],
+        "description": d.get("description", ""),
+        "slider": {
+            "vertices": [list(v) for v in d["vertices"]],
+            "mass": d["mass"],
+            "inertia": d["inertia"],
+            "support_points": [list(v) for v in d["support_points"]],
+            "support_loads": list(d["support_loads"]),
+        },
+        "friction": {"table": d["mu_table"], "pusher": d["mu_pusher"]},
+        "pusher": {"start": list(d["pusher_start"]), "u_max": d["u_max"]},
+        "task": {
+            "start": list(d["start"]),
+            "goal": list(d["goal"]),
+            "goal_tolerance": list(d["goal_tolerance"]),
+            "rest_at_goal": d["rest_at_goal"],
+            "horizon": d["horizon"],
+            "knots": d["knots"],
+        },
+        "cost": {"Q": list(d["Q"]), "R": list(d["R"])},
+    }
+
+
+def shipped_names() -> list[str]:
+    """Names of the scenarios shipped in ``problems/scenarios``."""
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
+
+
+def load(spec: str | Path | Scenario) -> Scenario:
+    """Load a scenario by shipped name or TOML path (a Scenario is returned unchanged)."""
+    if isinstance(spec, Scenario):
+        return spec
+    path = Path(spec)
+    if path.suffix != ".toml" and not path.exists():
+        path = SCENARIO_DIR / f"{spec}.toml"
+        if not path.exists():
+            raise ScenarioError(
+                f"scenario {str(spec)!r}: no such shipped scenario or file; shipped: {', '.join(shipped_names())}"
+            )
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ScenarioError(f"scenario file {str(path)!r} does not exist") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    return validate(raw, source=str(path))
+
+
+# ----------------------------------------------------------------------------- validation
+def _num(raw: Any, where: str, *, positive: bool = False, nonneg: bool = False) -> float:
+    if isinstance(raw, bool) or not isinstance(raw, int | float):
+        raise ScenarioError(f"{where}: expected a number, got {raw!r}")
+    x = float(raw)
+    if not math.isfinite(x):
+        raise ScenarioError(f"{where}: must be finite, got {raw!r}")
+    if positive and x <= 0:
+        raise ScenarioError(f"{where}: must be > 0, got {raw!r}")
+    if nonneg and x < 0:
+        raise ScenarioError(f"{where}: must be >= 0, got {raw!r}")
+    return x
+
+
+def _vec(raw: Any, where: str, n: int | None = None, **kw: bool) -> tuple[float, ...]:
+    if not isinstance(raw, list | tuple):
+        raise ScenarioError(f"{where}: expected a list of numbers, got {raw!r}")
+    if n is not None and len(raw) != n:
+        raise ScenarioError(f"{where}: expected {n} numbers, got {len(raw)}")
+    return tuple(_num(x, f"{where}[{i}]", **kw) for i, x in enumerate(raw))
+
+
+def _points(raw: Any, where: str, min_count: int) -> tuple[tuple[float, float], ...]:
+    if not isinstance(raw, list | tuple) or len(raw) < min_count:
+        raise ScenarioError(f"{where}: expected a list of at least {min_count} [x, y] points")
+    return tuple(tuple(_vec(p, f"{where}[{i}]", 2)) for i, p in enumerate(raw))  # type: ignore[misc]
+
+
+def validate(raw: dict[str, Any], source: str = "") -> Scenario:
+    """Check a raw scenario mapping against the schema and resolve its defaults."""
+    for key, value in raw.items():
+        if key not in _SCHEMA:
+            raise ScenarioError(f"unknown key {key!r}; allowed top-level keys: {', '.join(_SCHEMA)}")
+        sub = _SCHEMA[key]
+        if sub is not None:
+            if not isinstance(value, dict):
+                raise ScenarioError(f"[{key}] must be a table")
+            for k in value:
+                if k not in sub:
+                    raise ScenarioError(f"unknown key {key}.{k}; allowed: {', '.join(sub)}")
+    for key, sub in _SCHEMA.items():
+        if sub is None:
+            continue
+        if key not in raw:
+            raise ScenarioError(f"missing table [{key}]")
+        for k, required in sub.items():
+            if required and k not in raw[key]:
+                raise ScenarioError(f"missing {key}.{k}")
+    name = raw.get("name", Path(source).stem if source else "")
+    if not isinstance(name, str) or not name:
+        raise ScenarioError("name: expected a non-empty string")
+
+    s = raw["slider"]
+    vertices = _points(s["vertices"], "slider.vertices", 3)
+    v = np.array(vertices)
+    area = geo.signed_area(v)
+    if area < 0:
+        raise ScenarioError("slider.vertices: order is clockwise; list the vertices counter-clockwise")
+    if not geo.is_strictly_convex_ccw(v):
+        raise ScenarioError(
+            "slider.vertices: polygon is not strictly convex (or self-intersecting / repeated / collinear vertices)"
+        )
+    if geo.point_polygon_signed_distance([0.0, 0.0], v) >= 0:
+        raise ScenarioError("slider.vertices: the centre of mass (body origin) must lie strictly inside the polygon")
+    com = geo.centroid(v)
+    mass = _num(s["mass"], "slider.mass", positive=True)
+    if "inertia" in s:
+        inertia = _num(s["inertia"], "slider.inertia", positive=True)
+    else:
+        if np.linalg.norm(com) > 1e-9 * max(1.0, float(np.abs(v).max())):
+            raise ScenarioError(
+                f"slider.vertices: the uniform polygon's centroid is {com.tolist()}, not the origin; "
+                "shift the vertices so the centre of mass is at (0, 0) or give slider.inertia"
+            )
+        inertia = geo.polar_inertia(v, mass)
+    if "support_points" in s:
+        support = _points(s["support_points"], "slider.support_points", 1)
+        r = np.array(support)
+        if np.any(geo.point_polygon_signed_distance(r, v) > 1e-12):
+            raise ScenarioError("slider.support_points: every support point must lie inside the polygon")
+    else:
+        support = vertices
+        r = v
+    if "support_loads" in s:
+        loads = _vec(s["support_loads"], "slider.support_loads", len(support), nonneg=True)
+        f = np.array(loads)
+        if abs(f.sum() - mass * geo.GRAVITY) > 1e-6 * mass * geo.GRAVITY:
+            raise ScenarioError(
+                f"slider.support_loads: must sum to m*g = {mass * geo.GRAVITY:.6g} N, got {f.sum():.6g} N"
+            )
+        cop = (f[:, None] * r).sum(0) / f.sum()
+        if np.linalg.norm(cop) > 1e-6 * max(1.0, float(np.abs(v).max())):
+            raise ScenarioError(
+                f"slider.support_loads: centre of pressure {cop.tolist()} is not at the centre of mass; "
+                "the slider would not be in static equilibrium"
+            )
+    else:
+        try:
+            loads = tuple(float(x) for x in geo.default_support_loads(r, mass))
+        except ValueError as exc:
+            raise ScenarioError(f"slider.support_points: {exc}") from None
+
+    fr = raw["friction"]
+    mu_t = _num(fr["table"], "friction.table", nonneg=True)
+    mu_p = _num(fr["pusher"], "friction.pusher", nonneg=True)
+    p = raw["pusher"]
+    pusher_start = _vec(p["start"], "pusher.start", 2)
+    u_max = _num(p["u_max"], "pusher.u_max", positive=True)
+    t = raw["task"]
+    start = _vec(t["start"], "task.start", 3)
+    goal = _vec(t["goal"], "task.goal", 3)
+    tol = _vec(t["goal_tolerance"], "task.goal_tolerance", 3, nonneg=True)
+    rest = t.get("rest_at_goal", True)
+    if not isinstance(rest, bool):
+        raise ScenarioError(f"task.rest_at_goal: expected true or false, got {rest!r}")
+    horizon = _num(t["horizon"], "task.horizon", positive=True)
+    knots = t["knots"]
+    if isinstance(knots, bool) or not isinstance(knots, int):
+        raise ScenarioError(f"task.knots: expected an integer, got {knots!r}")
+    if knots < 2:
+        raise ScenarioError(f"task.knots: must be >= 2, got {knots}")
+    c = raw["cost"]
+    q = _vec(c["Q"], "cost.Q", 3, nonneg=True)
+    rr = _vec(c["R"], "cost.R", 2, nonneg=True)
+
+    sp = np.array(pusher_start)
+    rel = geo.rot(start[2]).T @ (sp - np.array(start[:2]))
+    if geo.point_polygon_signed_distance(rel, v) < 0:
+        raise ScenarioError("pusher.start: the pusher starts inside the slider; move it outside the polygon")
+    desc = raw.get("description", "")
+    if not isinstance(desc, str):
+        raise ScenarioError("description: expected a string")
+    return Scenario(
+        name=name,
+        description=desc,
+        vertices=vertices,
+        mass=mass,
+        inertia=inertia,
+        support_points=support,
+        support_loads=loads,
+        mu_table=mu_t,
+        mu_pusher=mu_p,
+        pusher_start=pusher_start,  # type: ignore[arg-type]
+        u_max=u_max,
+        start=start,  # type: ignore[arg-type]
+        goal=goal,  # type: ignore[arg-type]
+        goal_tolerance=tol,  # type: ignore[arg-type]
+        rest_at_goal=rest,
+        horizon=horizon,
+        knots=knots,
+        Q=q,  # type: ignore[arg-type]
+        R=rr,  # type: ignore[arg-type]
+        source=source,
+    )
+
+
+__all__ = ["Scenario", "ScenarioError", "load", "validate", "shipped_names", "replace"]

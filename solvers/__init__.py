@@ -1,0 +1,34 @@
+"""Backends behind one signature, in a registry filled as each adapter imports (qpsolvers-style).
+
+``solvers.get(name)`` returns the :class:`BackendInfo`; ``available()`` lists installed ones;
+``MISSING`` says why a known backend is not available.
+"""
+
+from __future__ import annotations
+
+from solvers.base import STATUSES, BackendInfo, SolverResult
+
+REGISTRY: dict[str, BackendInfo] = {}
+MISSING: dict[str, str] = {}
+
+try:
+    from solvers import ipopt as _ipopt
+
+    REGISTRY["ipopt"] = BackendInfo("ipopt", _ipopt.solve, "Ipopt interior point via CasADi nlpsol", True)
+except ImportError as exc:  # pragma: no cover - casadi is a hard dependency
+    MISSING["ipopt"] = str(exc)
+
+
+def available() -> list[str]:
+    return sorted(REGISTRY)
+
+
+def get(name: str) -> BackendInfo:
+    if name in REGISTRY:
+        return REGISTRY[name]
+    if name in MISSING:
+        raise KeyError(f"solver {name!r} is not installed: {MISSING[name]}")
+    raise KeyError(f"unknown solver {name!r}; available: {', '.join(available())}")
+
+
+__all__ = ["REGISTRY", "MISSING", "STATUSES", "BackendInfo", "SolverResult", "available", "get"]

@@ -1,0 +1,67 @@
+"""The uniform backend contract: one signature, one result type, normalised statuses.
+
+Every adapter module exposes ``solve(nlp, x0, p, *, lam_x0=None, lam_g0=None, options=None)``
+and returns a :class:`SolverResult`. A solver's own success flag is kept only as
+``raw_status``: whether a point is a solution is decided by the validator (``study.validate``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from problems.mpcc import NLP
+
+STATUSES = ("converged", "max_iter", "timeout", "infeasible", "diverged", "error", "skipped")
+
+
+@dataclass
+class SolverResult:
+    """What a backend returns for one NLP solve."""
+
+    status: str  # one of STATUSES
+    raw_status: str  # the backend's own status text or code
+    x: np.ndarray
+    objective: float
+    iterations: int
+    solve_time: float  # s, wall time inside the backend's solve
+    build_time: float = 0.0  # s, wall time to set the backend up for this NLP (0 when cached)
+    lam_g: np.ndarray | None = None
+    lam_x: np.ndarray | None = None
+    trace: list[dict[str, float]] = field(default_factory=list)  # per iteration: obj, inf_pr, inf_du
+    evaluations: dict[str, int] = field(default_factory=dict)
+    message: str = ""
+
+    def __post_init__(self) -> None:
+        if self.status not in STATUSES:
+            raise ValueError(f"status {self.status!r} is not one of {STATUSES}")
+
+
+class Backend(Protocol):
+    def __call__(
+        self,
+        nlp: NLP,
+        x0: np.ndarray,
+        p: np.ndarray,
+        *,
+        lam_x0: np.ndarray | None = None,
+        lam_g0: np.ndarray | None = None,
+        options: Mapping[str, Any] | None = None,
+    ) -> SolverResult: ...
+
+
+@dataclass(frozen=True)
+class BackendInfo:
+    name: str
+    solve: Callable[..., SolverResult]
+    description: str
+    warm_duals: bool  # accepts multipliers as a warm start
+
+
+def failed(message: str, x0: np.ndarray, status: str = "error", raw: str = "exception") -> SolverResult:
+    """A result for a solve that raised or could not start."""
+    return SolverResult(status=status, raw_status=raw, x=np.asarray(x0, float), objective=float("nan"),
+                        iterations=0, solve_time=0.0, message=message)

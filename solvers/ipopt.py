@@ -1,0 +1,95 @@
+"""Ipopt (interior point) through CasADi's ``nlpsol``: a translation of the NLP, nothing more.
+
+Options (with defaults): ``max_iter`` 3000, ``tol`` 1e-8, ``max_wall_time`` (s) 600,
+``print_level`` 0, ``linear_solver`` "mumps", and any other key is passed to Ipopt as is.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from problems.mpcc import NLP
+from solvers.base import SolverResult
+
+DEFAULTS: dict[str, Any] = {"max_iter": 3000, "tol": 1e-8, "max_wall_time": 600.0, "print_level": 0,
+                            "linear_solver": "mumps", "mu_strategy": "adaptive"}
+
+_STATUS = {
+    "Solve_Succeeded": "converged",
+    "Solved_To_Acceptable_Level": "converged",
+    "Feasible_Point_Found": "converged",
+    "Maximum_Iterations_Exceeded": "max_iter",
+    "Maximum_WallTime_Exceeded": "timeout",
+    "Maximum_CpuTime_Exceeded": "timeout",
+    "Infeasible_Problem_Detected": "infeasible",
+    "Restoration_Failed": "infeasible",
+    "Diverging_Iterates": "diverged",
+}
+
+
+def _solver(nlp: NLP, opts: dict[str, Any], warm: bool) -> tuple[ca.Function, float]:
+    key = ("ipopt", warm, tuple(sorted((k, repr(v)) for k, v in opts.items())))
+    if key in nlp.cache:
+        return nlp.cache[key], 0.0
+    t0 = time.perf_counter()
+    ipopt = {k: v for k, v in opts.items()}
+    if warm:
+        ipopt |= {"warm_start_init_point": "yes", "warm_start_bound_push": 1e-9, "warm_start_mult_bound_push": 1e-9,
+                  "warm_start_slack_bound_push": 1e-9, "mu_init": 1e-6}
+    ipopt.setdefault("sb", "yes")
+    solver = ca.nlpsol(
+        f"ipopt_{nlp.name}".replace("/", "_"),
+        "ipopt",
+        {"x": nlp.x, "f": nlp.f, "g": nlp.g, "p": nlp.p},
+        {"ipopt": ipopt, "print_time": False, "error_on_fail": False, "record_time": True},
+    )
+    nlp.cache[key] = solver
+    return solver, time.perf_counter() - t0
+
+
+def solve(
+    nlp: NLP,
+    x0: np.ndarray,
+    p: np.ndarray,
+    *,
+    lam_x0: np.ndarray | None = None,
+    lam_g0: np.ndarray | None = None,
+    options: Mapping[str, Any] | None = None,
+) -> SolverResult:
+    opts = DEFAULTS | dict(options or {})
+    warm = lam_g0 is not None and bool(opts.pop("warm_start_duals", True))
+    solver, build = _solver(nlp, opts, warm)
+    args: dict[str, Any] = {"x0": x0, "p": p, "lbx": nlp.lbx, "ubx": nlp.ubx, "lbg": nlp.lbg, "ubg": nlp.ubg}
+    if warm:
+        args["lam_g0"] = lam_g0
+        if lam_x0 is not None:
+            args["lam_x0"] = lam_x0
+    t0 = time.perf_counter()
+    sol = solver(**args)
+    wall = time.perf_counter() - t0
+    st = solver.stats()
+    raw = str(st.get("return_status", "unknown"))
+    it = st.get("iterations", {})
+    trace = [
+        {"obj": float(o), "inf_pr": float(a), "inf_du": float(b)}
+        for o, a, b in zip(it.get("obj", []), it.get("inf_pr", []), it.get("inf_du", []), strict=False)
+    ]
+    evals = {k.removeprefix("n_call_nlp_"): int(v) for k, v in st.items() if k.startswith("n_call_nlp_")}
+    return SolverResult(
+        status=_STATUS.get(raw, "error"),
+        raw_status=raw,
+        x=np.asarray(sol["x"], float).ravel(),
+        objective=float(sol["f"]),
+        iterations=int(st.get("iter_count", 0)),
+        solve_time=wall,
+        build_time=build,
+        lam_g=np.asarray(sol["lam_g"], float).ravel(),
+        lam_x=np.asarray(sol["lam_x"], float).ravel(),
+        trace=trace,
+        evaluations=evals,
+    )

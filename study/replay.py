@@ -1,0 +1,73 @@
+"""Plan fidelity: replay the planned push forces on the continuous slider dynamics.
+
+Written independently of the transcriptions (plain numpy): the slider state
+``y = [x, y, theta, vx, vy, omega]`` obeys ::
+
+    m a     = R(theta) F_B(t) + sum_i f_i,     I alpha = p_B(t) x F_B(t) + sum_i (R r_i) x f_i
+    f_i     = -mu_t N_i v_i / sqrt(|v_i|^2 + V_REG^2),   v_i = v + omega J R r_i
+
+with the planned body-frame push force ``F_B`` applied at the planned body-frame contact
+point ``p_B`` (a force-controlled pusher holding its contact point), interpolated between
+knots as the transcription assumes ("previous": row n over [t_n, t_{n+1}]; "linear").
+Coulomb friction is regularised only below ``V_REG`` = 1e-7 m/s and integrated with the
+stiff Radau method at tight tolerances, so the replay is Coulomb's law to within
+~1e-7 m/s; a body at rest under no load stays at rest.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from problems import geometry as geo
+
+V_REG = 1e-7  # m/s
+RTOL, ATOL = 1e-10, 1e-12
+
+
+def slider_rhs(y: np.ndarray, force_body: np.ndarray, point_body: np.ndarray, scenario) -> np.ndarray:
+    """dy/dt of the slider under a body-frame push force at a body-frame point (SI units)."""
+    theta, v, omega = y[2], y[3:5], y[5]
+    R = geo.rot(theta)
+    r_w = np.asarray(scenario.support_points, float) @ R.T  # (S, 2)
+    v_i = v + omega * np.stack([-r_w[:, 1], r_w[:, 0]], axis=1)
+    loads = np.asarray(scenario.support_loads, float)
+    f_i = -scenario.mu_table * loads[:, None] * v_i / np.sqrt(np.sum(v_i**2, 1) + V_REG**2)[:, None]
+    force = R @ force_body + f_i.sum(0)
+    torque = geo.cross2(point_body, force_body) + np.sum(geo.cross2(r_w, f_i))
+    return np.r_[v, omega, force / scenario.mass, torque / scenario.inertia]
+
+
+def integrate(y0: np.ndarray, t_span: tuple[float, float], force_body, point_body, scenario) -> np.ndarray:
+    """Integrate over t_span with force/point given as constants or callables of t."""
+    fb = force_body if callable(force_body) else (lambda t, c=np.asarray(force_body, float): c)
+    pb = point_body if callable(point_body) else (lambda t, c=np.asarray(point_body, float): c)
+    sol = solve_ivp(lambda t, y: slider_rhs(y, fb(t), pb(t), scenario), t_span, y0, method="Radau",
+                    rtol=RTOL, atol=ATOL)
+    if not sol.success:
+        raise RuntimeError(f"replay integration failed: {sol.message}")
+    return sol.y[:, -1]
+
+
+def replay(scenario, times: np.ndarray, states: np.ndarray, force_body: np.ndarray, point_body: np.ndarray,
+           interpolation: str) -> np.ndarray:
+    """Slider states (len(times), 6) replayed from states[0] under the planned forces.
+
+    ``force_body`` and ``point_body`` are (K, 2) per knot (K = N for "previous", N+1 for "linear").
+    """
+    y = np.r_[states[0, 0:3], states[0, 5:8]].astype(float)
+    out = [y]
+    for n in range(len(times) - 1):
+        t0, t1 = times[n], times[n + 1]
+        if interpolation == "previous":
+            fb, pb = force_body[n], point_body[n]
+        elif interpolation == "linear":
+            def lerp(a, t0=t0, t1=t1, n=n):
+                return lambda t: a[n] + (t - t0) / (t1 - t0) * (a[n + 1] - a[n])
+
+            fb, pb = lerp(force_body), lerp(point_body)
+        else:
+            raise ValueError(f"interpolation: {interpolation!r} is not 'previous' or 'linear'")
+        y = integrate(y, (t0, t1), fb, pb, scenario)
+        out.append(y)
+    return np.array(out)

@@ -1,0 +1,230 @@
+"""Relaxation schedules: drive sigma of a relaxed NLP through stages, warm-starting each one.
+
+A :class:`Schedule` names a scheme (``study.relaxation.SCHEMES``) and how sigma moves:
+``sigma0``, reduction ``sigma <- kappa sigma`` (``rule="geometric"``) or
+``sigma <- min(kappa sigma, sigma^1.5)`` (``rule="superlinear"``), floor ``sigma_min``,
+at most ``max_stages`` stages. A stage's point is usable when the backend converged or
+when it stopped at a point feasible for that stage to ``feas_tol`` (Ipopt often stops
+with exploding multipliers next to a degenerate pair); the next stage starts from it.
+The run stops early once a usable point is complementary to ``comp_tol``
+(max_i min(|G_i|, |H_i|) and sign violations).
+
+Recovery: a failed stage is retried from the last good point at the geometric mean of the
+failed and the last good sigma, with a gentler reduction afterwards (``kappa <- sqrt(kappa)``),
+at most ``max_recoveries`` times. Polish: from the final relaxed point, the active branch of
+each pair (the smaller of G_i, H_i is fixed to 0) is imposed and the resulting ordinary NLP
+solved with sigma = 0; the polished point is kept only if ``accept`` (the validator) says so.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any
+
+import numpy as np
+
+from problems.mpcc import MPCC
+from solvers import get as get_backend
+from study.relaxation import SCHEMES, branch_nlp, relax
+
+RULES = ("geometric", "superlinear")
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """A named relaxation schedule (see module docstring)."""
+
+    scheme: str = "scholtes"
+    sigma0: float = 0.1
+    kappa: float = 0.1
+    sigma_min: float = 1e-12
+    rule: str = "geometric"
+    max_stages: int = 14
+    comp_tol: float = 1e-6
+    max_recoveries: int = 2
+    polish: bool = False
+    feas_tol: float = 1e-6
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        if self.scheme not in SCHEMES:
+            raise ValueError(f"schedule.scheme: {self.scheme!r} is not one of {', '.join(SCHEMES)}")
+        if self.rule not in RULES:
+            raise ValueError(f"schedule.rule: {self.rule!r} is not one of {', '.join(RULES)}")
+        for key in ("sigma0", "sigma_min", "comp_tol", "feas_tol"):
+            v = getattr(self, key)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise ValueError(f"schedule.{key}: must be a positive number, got {v!r}")
+        if not 0 < self.kappa < 1:
+            raise ValueError(f"schedule.kappa: must be in (0, 1), got {self.kappa!r}")
+        if self.sigma_min > self.sigma0:
+            raise ValueError("schedule.sigma_min: must not exceed sigma0")
+        if int(self.max_stages) < 1 or int(self.max_recoveries) < 0:
+            raise ValueError("schedule.max_stages must be >= 1 and schedule.max_recoveries >= 0")
+        if not self.name:
+            object.__setattr__(self, "name", self.scheme)
+
+    def next_sigma(self, sigma: float, kappa: float) -> float:
+        s = kappa * sigma if self.rule == "geometric" else min(kappa * sigma, sigma**1.5)
+        return max(s, self.sigma_min)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def schedule_from(spec: str | Mapping[str, Any] | Schedule | None) -> Schedule:
+    """A Schedule from a scheme name, a config mapping (``{scheme = ..., sigma0 = ...}``) or itself."""
+    if spec is None:
+        return Schedule()
+    if isinstance(spec, Schedule):
+        return spec
+    if isinstance(spec, str):
+        if spec not in SCHEMES:
+            raise ValueError(f"schedule: {spec!r} is not one of {', '.join(SCHEMES)}")
+        return Schedule(scheme=spec, max_stages=1) if spec == "exact" else Schedule(scheme=spec)
+    allowed = {f.name for f in fields(Schedule)}
+    unknown = set(spec) - allowed
+    if unknown:
+        raise ValueError(f"schedule: unknown key(s) {sorted(unknown)}; allowed: {sorted(allowed)}")
+    return Schedule(**dict(spec))
+
+
+@dataclass
+class Stage:
+    """One relaxation stage (or the polish step, ``kind="polish"``)."""
+
+    index: int
+    kind: str  # "relax" | "recovery" | "polish"
+    sigma: float
+    status: str
+    raw_status: str
+    iterations: int
+    build_time: float
+    solve_time: float
+    objective: float
+    constraint_violation: float  # of the MPCC's own rows and bounds
+    complementarity: float  # max_i min(|G_i|, |H_i|) plus sign violation
+    accepted: bool = True
+
+
+@dataclass
+class ScheduleRun:
+    x: np.ndarray  # point in the MPCC's variables
+    status: str  # backend status of the stage that produced x
+    raw_status: str
+    objective: float
+    stages: list[Stage] = field(default_factory=list)
+    trace: list[dict[str, float]] = field(default_factory=list)
+    evaluations: dict[str, int] = field(default_factory=dict)
+    polished: bool = False
+
+    @property
+    def iterations(self) -> int:
+        return sum(s.iterations for s in self.stages)
+
+    @property
+    def build_time(self) -> float:
+        return sum(s.build_time for s in self.stages)
+
+    @property
+    def solve_time(self) -> float:
+        return sum(s.solve_time for s in self.stages)
+
+
+def _residual(mpcc: MPCC, x: np.ndarray) -> float:
+    r = mpcc.complementarity_residual(x)
+    return max(r["min"], r["sign"])
+
+
+def run(
+    mpcc: MPCC,
+    solver: str,
+    schedule: str | Mapping[str, Any] | Schedule | None = None,
+    options: Mapping[str, Any] | None = None,
+    accept: Callable[[np.ndarray], bool] | None = None,
+    x0: np.ndarray | None = None,
+) -> ScheduleRun:
+    """Solve ``mpcc`` with backend ``solver`` under ``schedule``; never raises for solver failures."""
+    sch = schedule_from(schedule)
+    backend = get_backend(solver)
+    key = ("relaxed", sch.scheme)
+    nlp = mpcc.cache.get(key) or mpcc.cache.setdefault(key, relax(mpcc, sch.scheme))
+    n = mpcc.nx
+    x = np.array(nlp.x0 if x0 is None else np.r_[x0, nlp.x0[n:]], float)
+    lam_x = lam_g = None
+    out = ScheduleRun(x=x[:n], status="error", raw_status="not run", objective=float("nan"))
+    sigma, kappa, last_good, recoveries, kind = sch.sigma0, sch.kappa, None, 0, "relax"
+    for index in range(int(sch.max_stages)):
+        p = np.r_[mpcc.p_value, sigma]
+        try:
+            res = backend.solve(nlp, x, p, lam_x0=lam_x, lam_g0=lam_g, options=options)
+        except Exception as exc:  # a backend bug must not take the run down
+            from solvers.base import failed
+
+            res = failed(f"{type(exc).__name__}: {exc}", x)
+        xb = res.x[:n]
+        finite = bool(np.all(np.isfinite(res.x)))
+        # a stage's point is usable when the backend converged, or when it stopped (e.g. with
+        # exploding multipliers at a degenerate pair) at a point feasible for this stage
+        good = finite and (res.status == "converged" or nlp.constraint_violation(res.x, p) <= sch.feas_tol)
+        stage = Stage(index, kind, sigma, res.status, res.raw_status, res.iterations, res.build_time,
+                      res.solve_time, res.objective,
+                      mpcc.constraint_violation(xb) if np.all(np.isfinite(xb)) else math.inf,
+                      _residual(mpcc, xb) if np.all(np.isfinite(xb)) else math.inf, accepted=good)
+        out.stages.append(stage)
+        out.trace += [t | {"stage": index} for t in res.trace]
+        for k, v in res.evaluations.items():
+            out.evaluations[k] = out.evaluations.get(k, 0) + v
+        if good or last_good is None:
+            out.x, out.status, out.raw_status, out.objective = xb, res.status, res.raw_status, res.objective
+        if good:
+            x = res.x
+            if backend.warm_duals:
+                lam_x, lam_g = res.lam_x, res.lam_g
+            last_good, kind = sigma, "relax"
+            if sch.scheme == "exact" or stage.complementarity <= sch.comp_tol or sigma <= sch.sigma_min:
+                break
+            sigma = sch.next_sigma(sigma, kappa)
+        else:
+            if sch.scheme == "exact" or recoveries >= sch.max_recoveries:
+                break
+            recoveries += 1
+            kind = "recovery"
+            kappa = math.sqrt(kappa)
+            sigma = math.sqrt(sigma * last_good) if last_good is not None else min(10 * sigma, 1e3)
+    if sch.polish and last_good is not None and mpcc.npairs:
+        _polish(mpcc, backend, out, options, accept)
+    return out
+
+
+def _polish(mpcc: MPCC, backend, out: ScheduleRun, options, accept) -> None:
+    g, h = mpcc.pair_values(out.x)
+    base = mpcc.cache.get("branch") or mpcc.cache.setdefault("branch", branch_nlp(mpcc))
+    m = mpcc.ng
+    ubg = base.ubg.copy()
+    on_g = g <= h
+    ubg[m : m + mpcc.npairs][on_g] = 0.0
+    ubg[m + mpcc.npairs :][~on_g] = 0.0
+    nlp = base.with_bounds(ubg=ubg)
+    t0 = time.perf_counter()
+    try:
+        res = backend.solve(nlp, out.x, mpcc.p_value, options=options)
+    except Exception as exc:
+        from solvers.base import failed
+
+        res = failed(f"{type(exc).__name__}: {exc}", out.x)
+    finite = bool(np.all(np.isfinite(res.x)))
+    ok = res.status == "converged" and finite and (accept is None or accept(res.x))
+    out.stages.append(Stage(len(out.stages), "polish", 0.0, res.status, res.raw_status, res.iterations,
+                            res.build_time, res.solve_time if res.solve_time else time.perf_counter() - t0,
+                            res.objective, mpcc.constraint_violation(res.x) if finite else math.inf,
+                            _residual(mpcc, res.x) if finite else math.inf, accepted=ok))
+    out.trace += [t | {"stage": len(out.stages) - 1} for t in res.trace]
+    if ok:
+        out.x, out.objective, out.raw_status, out.polished = res.x, res.objective, res.raw_status, True
+
+
+__all__ = ["Schedule", "Stage", "ScheduleRun", "schedule_from", "run", "RULES", "replace"]
