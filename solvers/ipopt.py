@@ -1,7 +1,9 @@
 """Ipopt (interior point) through CasADi's ``nlpsol``: a translation of the NLP, nothing more.
 
-Options (with defaults): ``max_iter`` 3000, ``tol`` 1e-8, ``max_wall_time`` (s) 600,
-``print_level`` 0, ``linear_solver`` "mumps", and any other key is passed to Ipopt as is.
+Options (with defaults): ``max_iter`` 3000 (per stage), ``tol`` 1e-8, ``max_wall_time`` (s) 600,
+``print_level`` 0, ``linear_solver`` "mumps", ``mu_strategy`` "adaptive",
+``warm_start_duals`` True (use the multipliers passed in), and any other key is passed to
+Ipopt as is.
 """
 
 from __future__ import annotations
@@ -62,7 +64,8 @@ def solve(
     options: Mapping[str, Any] | None = None,
 ) -> SolverResult:
     opts = DEFAULTS | dict(options or {})
-    warm = lam_g0 is not None and bool(opts.pop("warm_start_duals", True))
+    warm_duals = bool(opts.pop("warm_start_duals", True))
+    warm = lam_g0 is not None and warm_duals
     solver, build = _solver(nlp, opts, warm)
     args: dict[str, Any] = {"x0": x0, "p": p, "lbx": nlp.lbx, "ubx": nlp.ubx, "lbg": nlp.lbg, "ubg": nlp.ubg}
     if warm:

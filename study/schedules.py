@@ -38,14 +38,14 @@ class Schedule:
     """A named relaxation schedule (see module docstring)."""
 
     scheme: str = "scholtes"
-    sigma0: float = 0.1
+    sigma0: float = 1e-2
     kappa: float = 0.1
     sigma_min: float = 1e-12
     rule: str = "geometric"
     max_stages: int = 14
     comp_tol: float = 1e-6
-    max_recoveries: int = 2
-    polish: bool = False
+    max_recoveries: int = 3
+    polish: bool = True
     feas_tol: float = 1e-6
     name: str = ""
 
@@ -146,8 +146,14 @@ def run(
     options: Mapping[str, Any] | None = None,
     accept: Callable[[np.ndarray], bool] | None = None,
     x0: np.ndarray | None = None,
+    time_limit: float | None = None,
 ) -> ScheduleRun:
-    """Solve ``mpcc`` with backend ``solver`` under ``schedule``; never raises for solver failures."""
+    """Solve ``mpcc`` with backend ``solver`` under ``schedule``; never raises for solver failures.
+
+    ``time_limit`` (s) bounds the whole run: no stage starts after it, and each stage gets
+    the remaining time as the backend's ``max_wall_time``.
+    """
+    t_start = time.perf_counter()
     sch = schedule_from(schedule)
     backend = get_backend(solver)
     key = ("relaxed", sch.scheme)
@@ -158,6 +164,12 @@ def run(
     out = ScheduleRun(x=x[:n], status="error", raw_status="not run", objective=float("nan"))
     sigma, kappa, last_good, recoveries, kind = sch.sigma0, sch.kappa, None, 0, "relax"
     for index in range(int(sch.max_stages)):
+        if time_limit is not None:
+            left = time_limit - (time.perf_counter() - t_start)
+            if left <= 0:
+                out.status = "timeout" if last_good is None else out.status
+                break
+            options = dict(options or {}) | {"max_wall_time": left}
         p = np.r_[mpcc.p_value, sigma]
         try:
             res = backend.solve(nlp, x, p, lam_x0=lam_x, lam_g0=lam_g, options=options)

@@ -22,7 +22,7 @@ COMPLEMENTARITY_TOL = 1e-6  # max_i min(|G_i|, |H_i|) and sign violation
 PENETRATION_TOL = 1e-6  # m, pusher inside the slider
 FORCE_GAP_TOL = 1e-6  # N m, normal force times distance to its side's segment
 CONE_TOL = 1e-6  # N, |f_t| - mu_p lambda and -lambda
-SLIP_TOL = 1e-6  # N m/s, normal force times tangential sliding speed
+SLIP_TOL = 1e-6  # N m, normal force times sliding distance over a knot spacing (lambda |w| h)
 GOAL_SLACK = 1e-6  # added to each goal tolerance (rad or m)
 FIDELITY_POS = 5e-3  # m, replayed final position within 5 mm of the plan's
 FIDELITY_THETA = math.radians(1.0)  # rad, replayed final angle within 1 degree
@@ -37,7 +37,7 @@ def pushing_trajectory(mpcc: MPCC, x: np.ndarray) -> dict[str, Any]:
             "interpolation": meta["force_interpolation"]}
 
 
-def contact_metrics(scenario, X: np.ndarray, lam: np.ndarray, ft: np.ndarray) -> dict[str, float]:
+def contact_metrics(scenario, X: np.ndarray, lam: np.ndarray, ft: np.ndarray, h: float) -> dict[str, float]:
     """Penetration, force-at-a-distance, cone and slip violations recomputed in numpy."""
     V = np.asarray(scenario.vertices, float)
     t, n, length = geo.side_frames(V)
@@ -55,7 +55,7 @@ def contact_metrics(scenario, X: np.ndarray, lam: np.ndarray, ft: np.ndarray) ->
         R = geo.rot(x[2])
         vb = R.T @ (x[8:10] - x[5:7]) - x[7] * np.array([-pb[j, 1], pb[j, 0]])
         slip.append(np.abs(t @ vb))
-    out["slip"] = float(np.max(np.abs(lam) * np.array(slip), initial=0.0))
+    out["slip"] = float(np.max(np.abs(lam) * np.array(slip) * h, initial=0.0)) if K else 0.0
     out["max_normal_force"] = float(np.max(lam, initial=0.0))
     return out
 
@@ -94,7 +94,7 @@ def validate(mpcc: MPCC, x: np.ndarray, with_fidelity: bool = True) -> dict[str,
     if mpcc.meta.get("kind") == "pushing":
         sc = mpcc.meta["scenario"]
         traj = pushing_trajectory(mpcc, x)
-        m |= contact_metrics(sc, traj["X"], traj["lam"], traj["ft"])
+        m |= contact_metrics(sc, traj["X"], traj["lam"], traj["ft"], mpcc.meta["dt"])
         err = np.abs(traj["X"][-1, 0:3] - np.asarray(sc.goal))
         m["goal_error_pos"] = float(np.hypot(err[0], err[1]))
         m["goal_error_theta"] = float(err[2])

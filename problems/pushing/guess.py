@@ -1,8 +1,9 @@
-"""A sensible start point: the slider eased from start to goal, the pusher touching it from behind.
+"""A sensible start point: the pusher reaches the slider, then pushes it from behind to the goal.
 
-The slider's pose follows the smoothstep ``s(tau) = 3 tau^2 - 2 tau^3`` from start to goal
-(at rest at both ends); the pusher sits on the slider's boundary on the side opposite the
-direction of travel (from knot 1 on; knot 0 is the scenario's start). Velocities are the
+During the first third of the horizon the pusher eases from its start to the point of the
+slider's boundary opposite the direction of travel, while the slider waits; then the
+slider's pose follows the smoothstep ``s(tau) = 3 tau^2 - 2 tau^3`` from start to goal (at
+rest at both ends) with the pusher on that boundary point. Velocities are the
 forward differences of positions, controls the forward differences of pusher velocities
 (clipped to u_max). Contact forces start at zero; the auxiliary variables (gaps, slips,
 simplex weights, friction directions and speeds) are set consistently with that motion.
@@ -16,6 +17,9 @@ import numpy as np
 from problems import geometry as geo
 from problems.mpcc import MPCC
 from problems.pushing.model import SliderModel
+
+
+APPROACH_FRACTION = 1 / 3  # share of the horizon the pusher spends reaching the slider
 
 
 def _behind_point(model: SliderModel, direction_body: np.ndarray) -> np.ndarray:
@@ -33,18 +37,22 @@ def slider_and_pusher_path(model: SliderModel) -> np.ndarray:
     N, h = sc.knots, sc.dt
     start, goal = np.asarray(sc.start), np.asarray(sc.goal)
     tau = np.linspace(0.0, 1.0, N + 1)
-    ease = 3 * tau**2 - 2 * tau**3
+    phase = APPROACH_FRACTION
+    push = np.clip((tau - phase) / (1 - phase), 0.0, 1.0)  # slider waits while the pusher approaches
+    ease = 3 * push**2 - 2 * push**3
     pose = start + ease[:, None] * (goal - start)
     travel = goal[:2] - start[:2]
     if np.linalg.norm(travel) < 1e-9:  # pure rotation: approach from where the pusher starts
         travel = start[:2] - np.asarray(sc.pusher_start)
         if np.linalg.norm(travel) < 1e-9:
             travel = np.array([1.0, 0.0])
-    pusher = np.empty((N + 1, 2))
-    pusher[0] = sc.pusher_start
-    for n in range(1, N + 1):
+    behind = np.empty((N + 1, 2))
+    for n in range(N + 1):
         R = geo.rot(pose[n, 2])
-        pusher[n] = pose[n, :2] + R @ _behind_point(model, R.T @ travel)
+        behind[n] = pose[n, :2] + R @ _behind_point(model, R.T @ travel)
+    approach = np.clip(tau / phase, 0.0, 1.0)
+    a = (3 * approach**2 - 2 * approach**3)[:, None]
+    pusher = np.where(tau[:, None] < phase, (1 - a) * np.asarray(sc.pusher_start) + a * behind[0], behind)
     X = np.zeros((N + 1, 10))
     X[:, 0:3], X[:, 3:5] = pose, pusher
     X[:-1, 5:8] = np.diff(pose, axis=0) / h
@@ -78,6 +86,7 @@ def initial_guess(mpcc: MPCC, model: SliderModel, overrides: dict[str, np.ndarra
     vel = ca.Function("vel", [xsym], [ca.horzcat(*model.support_velocities(xsym)).T])
     mids = (X[:-1] + X[1:]) / 2
     if colloc:
+        put("XC", np.asarray(overrides.get("XC", mids), float))
         cp = np.empty((2 * N + 1, 10))
         cp[0::2], cp[1::2] = X, mids
         fric, nonpen = cp, cp

@@ -43,7 +43,8 @@ Dynamics. Euler (seed IV.A), with friction implicit in velocity::
     q_{n+1}  = q_n + h v_n,               p_{n+1} = p_n + h vp_n
     v_{n+1}  = v_n + h a_s(q_n, F_n; friction(v_{n+1})),   vp_{n+1} = vp_n + h u_n
 
-Hermite-Simpson (seed IV.B, first-order-hold controls, midpoint formulas)::
+Hermite-Simpson (seed IV.B, first-order-hold controls, midpoint formulas; the midpoint
+states x_c are variables of their own, the sparser "separated" form)::
 
     x_c    = (x_n + x_{n+1})/2 + h (f_n - f_{n+1})/8
     xdot_c = 3 (x_{n+1} - x_n)/(2h) - (f_n + f_{n+1})/4  =  f(x_c, (u_n+u_{n+1})/2, F_c)
@@ -105,6 +106,16 @@ class _Constraints:
         self.labels += [label] * G.numel()
 
 
+def hermite_midpoint(xn, xn1, fn, fn1, h):
+    """State of the cubic Hermite interpolant at mid-interval: (x_n + x_{n+1})/2 + h (f_n - f_{n+1})/8."""
+    return (xn + xn1) / 2 + h * (fn - fn1) / 8
+
+
+def hermite_midpoint_slope(xn, xn1, fn, fn1, h):
+    """Slope of that interpolant at mid-interval: 3 (x_{n+1} - x_n)/(2h) - (f_n + f_{n+1})/4."""
+    return 3 * (xn1 - xn) / (2 * h) - (fn + fn1) / 4
+
+
 def workspace_bounds(scenario: Scenario) -> tuple[float, float]:
     """Upper bounds of the gap and slip slacks (both m): the pusher's reach.
 
@@ -149,6 +160,7 @@ def build(
     # ------------------------------------------------------------------ variables
     V = VariableLayout()
     X = V.add("X", N + 1, 10)
+    XC = V.add("XC", N, 10) if colloc else None  # Hermite-Simpson midpoint states (separated form)
     U = V.add("U", N + 1 if colloc else N, 2, -scenario.u_max, scenario.u_max)
     LAM = V.add("lam", n_force, M, 0.0, np.inf)
     FT = V.add("ft", n_force, M)
@@ -228,11 +240,12 @@ def build(
             contact(2 * n, xs[n], LAM[n, :].T, FT[n, :].T)
             outside(2 * n, xs[n])
         for n in range(N):
-            xc = (xs[n] + xs[n + 1]) / 2 + h * (fk[n] - fk[n + 1]) / 8
+            xc = XC[n, :].T
+            C.eq(xc - hermite_midpoint(xs[n], xs[n + 1], fk[n], fk[n + 1], h))
             lam_c = (LAM[n, :] + LAM[n + 1, :]).T / 2
             ft_c = (FT[n, :] + FT[n + 1, :]).T / 2
             uc = (U[n, :] + U[n + 1, :]).T / 2
-            xdot_c = 3 * (xs[n + 1] - xs[n]) / (2 * h) - (fk[n] + fk[n + 1]) / 4
+            xdot_c = hermite_midpoint_slope(xs[n], xs[n + 1], fk[n], fk[n + 1], h)
             C.eq(xdot_c - f_at(2 * n + 1, xc, uc, lam_c, ft_c))
             contact(2 * n + 1, xc, lam_c, ft_c)
             outside(2 * n + 1, xc)

@@ -1,0 +1,116 @@
+"""Files of one solve: result.json, trajectory.csv, trajectory.png (written atomically)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from problems.pushing.model import STATE_NAMES
+from study.api import RunRecord
+from study.validate import THRESHOLDS, pushing_trajectory
+
+CSV_STATE = ("x_s", "y_s", "theta_s", "x_p", "y_p", "vx_s", "vy_s", "omega_s", "vx_p", "vy_p")
+
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return _jsonable(v.tolist())
+    if isinstance(v, np.generic):
+        return _jsonable(v.item())
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    """Write via a temporary file in the same folder and rename: never half a file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def trajectory_frame(rec: RunRecord) -> pd.DataFrame:
+    """One row per knot: t, state, control, per-side forces (N, slider frame)."""
+    traj = pushing_trajectory(rec.mpcc, rec.x)
+    X, U, lam, ft = traj["X"], traj["U"], traj["lam"], traj["ft"]
+    n_rows = len(X)
+    df = pd.DataFrame({"t": traj["t"]})
+    assert tuple(STATE_NAMES) == CSV_STATE
+    for j, name in enumerate(CSV_STATE):
+        df[name] = X[:, j]
+    for j, name in enumerate(("ux", "uy")):
+        col = np.full(n_rows, np.nan)
+        col[: len(U)] = U[:, j]
+        df[name] = col
+    for k in range(lam.shape[1]):
+        fn, tt = np.full(n_rows, np.nan), np.full(n_rows, np.nan)
+        fn[: len(lam)], tt[: len(ft)] = lam[:, k], ft[:, k]
+        df[f"fn_{k}"], df[f"ft_{k}"] = fn, tt
+    return df
+
+
+def result_document(rec: RunRecord) -> dict[str, Any]:
+    doc: dict[str, Any] = {
+        "problem": rec.problem,
+        "solver": rec.solver,
+        "schedule": rec.schedule,
+        "status": rec.status,
+        "raw_status": rec.raw_status,
+        "success": rec.success,
+        "faithful": rec.faithful,
+        "objective": rec.objective,
+        "iterations": rec.iterations,
+        "build_time_s": rec.build_time,
+        "solve_time_s": rec.solve_time,
+        "wall_time_s": rec.wall_time,
+        "metrics": rec.metrics,
+        "thresholds": THRESHOLDS,
+        "stages": rec.stages,
+        "evaluations": rec.evaluations,
+        "config": rec.config,
+    }
+    meta = rec.mpcc.meta if rec.mpcc is not None else {}
+    if meta.get("kind") == "pushing":
+        doc["scenario"] = meta["scenario"].to_dict() | {"knots": meta["knots"]}
+        doc["transcription"] = meta["transcription"]
+        doc["friction"] = meta["friction"]
+        doc["force_interpolation"] = meta["force_interpolation"]
+        doc["dt_s"] = meta["dt"]
+    return _jsonable(doc)
+
+
+def write_outputs(rec: RunRecord, out: Path, figure: bool = True) -> list[Path]:
+    """result.json (+ trajectory.csv and trajectory.png for pushing problems) under ``out``."""
+    out = Path(out)
+    paths = [out / "result.json"]
+    files: dict[Path, bytes] = {paths[0]: json.dumps(result_document(rec), indent=2).encode()}
+    if rec.mpcc is not None and rec.mpcc.meta.get("kind") == "pushing":
+        csv = out / "trajectory.csv"
+        files[csv] = trajectory_frame(rec).to_csv(index=False, na_rep="").encode()
+        paths.append(csv)
+        if figure:
+            from study.plots import plot_plan
+
+            png = out / "trajectory.png"
+            files[png] = plot_plan(rec.mpcc, rec.x, title=rec.summary().split(" time=")[0])
+            paths.append(png)
+    for p, data in files.items():  # everything is computed before the first file is written
+        atomic_write(p, data)
+    return paths
