@@ -9,19 +9,23 @@ Written independently of the transcriptions (plain numpy): the slider state
 with the planned body-frame push force ``F_B`` applied at the planned body-frame contact
 point ``p_B`` (a force-controlled pusher holding its contact point), interpolated between
 knots as the transcription assumes ("previous": row n over [t_n, t_{n+1}]; "linear").
-Coulomb friction is regularised only below ``V_REG`` = 1e-7 m/s and integrated with the
+Coulomb friction is regularised only below ``V_REG`` = 1e-6 m/s and integrated with the
 stiff Radau method at tight tolerances, so the replay is Coulomb's law to within
-~1e-7 m/s; a body at rest under no load stays at rest.
+~1e-6 m/s (a resting body under a load below the friction limit creeps at most ~1e-6 m/s);
+a body at rest under no load stays at rest.
 """
 
 from __future__ import annotations
+
+import time
 
 import numpy as np
 from scipy.integrate import solve_ivp
 
 from problems import geometry as geo
 
-V_REG = 1e-7  # m/s
+V_REG = 1e-6  # m/s (1e-7 made Radau crawl on resting bodies under load)
+REPLAY_TIME_LIMIT = 20.0  # s of computing per replay; beyond it the replay fails (unfaithful)
 RTOL, ATOL = 1e-10, 1e-12
 
 
@@ -42,8 +46,14 @@ def integrate(y0: np.ndarray, t_span: tuple[float, float], force_body, point_bod
     """Integrate over t_span with force/point given as constants or callables of t."""
     fb = force_body if callable(force_body) else (lambda t, c=np.asarray(force_body, float): c)
     pb = point_body if callable(point_body) else (lambda t, c=np.asarray(point_body, float): c)
-    sol = solve_ivp(lambda t, y: slider_rhs(y, fb(t), pb(t), scenario), t_span, y0, method="Radau",
-                    rtol=RTOL, atol=ATOL)
+    deadline = time.perf_counter() + REPLAY_TIME_LIMIT
+
+    def rhs(t: float, y: np.ndarray) -> np.ndarray:
+        if time.perf_counter() > deadline:
+            raise RuntimeError(f"replay integration exceeded {REPLAY_TIME_LIMIT} s")
+        return slider_rhs(y, fb(t), pb(t), scenario)
+
+    sol = solve_ivp(rhs, t_span, y0, method="Radau", rtol=RTOL, atol=ATOL)
     if not sol.success:
         raise RuntimeError(f"replay integration failed: {sol.message}")
     return sol.y[:, -1]
