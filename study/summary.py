@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-RUN_TIME_LIMIT = 180.0  # s per run
+RUN_TIME_LIMIT = 90.0  # s per run (keeps `make study` near 15 minutes on 2 cores)
 DRIFT_KNOTS = (10, 20, 40)
 
 
