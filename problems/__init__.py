@@ -1,7 +1,8 @@
 """Problem-definition layer: generic NLP/MPCC containers and the problems built on them."""
 
 from problems.mpcc import MPCC, NLP, Block
-from problems.scenario import Scenario, ScenarioError, load as load_scenario, shipped_names
+from problems.scenario import Scenario, ScenarioError, shipped_names
+from problems.scenario import load as load_scenario
 
 __all__ = ["MPCC", "NLP", "Block", "Scenario", "ScenarioError", "load_scenario", "shipped_names", "build_pushing"]
 

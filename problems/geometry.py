@@ -114,7 +114,9 @@ def default_support_loads(points: ArrayLike, mass: float, g: float = GRAVITY) ->
     if not np.allclose(a @ loads, b, atol=1e-9 * max(1.0, mass * g)):
         raise ValueError("support points cannot carry the weight with the centre of pressure at the centre of mass")
     if np.any(loads < -1e-12):
-        raise ValueError("default support loads would be negative: the centre of mass lies outside the support points' hull")
+        raise ValueError(
+            "default support loads would be negative: the centre of mass lies outside the support points' hull"
+        )
     return np.maximum(loads, 0.0)
 
 

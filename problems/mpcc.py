@@ -65,11 +65,7 @@ class Block:
         return int(np.prod(self.shape))
 
     def take(self, x: ArrayLike) -> Array:
-        return (
-            np.asarray(x, dtype=float)
-            .ravel()[self.start : self.start + self.size]
-            .reshape(self.shape)
-        )
+        return np.asarray(x, dtype=float).ravel()[self.start : self.start + self.size].reshape(self.shape)
 
 
 class Counters(dict):
@@ -107,9 +103,7 @@ class NLPFunctions:
         nrow, ncol = pattern.size()
         colind = np.array(pattern.colind(), dtype=np.int64)
         row = np.array(pattern.row(), dtype=np.int64)
-        return sp.csc_matrix(
-            (np.array(m.nonzeros(), dtype=float), row, colind), shape=(nrow, ncol)
-        )
+        return sp.csc_matrix((np.array(m.nonzeros(), dtype=float), row, colind), shape=(nrow, ncol))
 
     def objective(self, x: ArrayLike, p: ArrayLike) -> float:
         self.counters.bump("f")
@@ -127,9 +121,7 @@ class NLPFunctions:
         self.counters.bump("jac_g")
         return self._csc(self.jac_g(x, p), self.jac_pattern)
 
-    def hessian(
-        self, x: ArrayLike, p: ArrayLike, sigma: float, lam_g: ArrayLike
-    ) -> sp.csc_matrix:
+    def hessian(self, x: ArrayLike, p: ArrayLike, sigma: float, lam_g: ArrayLike) -> sp.csc_matrix:
         self.counters.bump("hess_lag")
         return self._csc(self.hess_lag(x, p, sigma, lam_g), self.hess_pattern)
 
@@ -153,20 +145,14 @@ class NLP:
     meta: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        self.x = _column(
-            self.x, self.x if isinstance(self.x, ca.SX | ca.MX) else ca.SX()
-        )
+        self.x = _column(self.x, self.x if isinstance(self.x, ca.SX | ca.MX) else ca.SX())
         if not self.x.is_valid_input():
             raise ValueError("x: must be a vector of pure CasADi symbols")
         self.f = (
-            (ca.SX if isinstance(self.x, ca.SX) else ca.MX)(self.f)
-            if not isinstance(self.f, ca.SX | ca.MX)
-            else self.f
+            (ca.SX if isinstance(self.x, ca.SX) else ca.MX)(self.f) if not isinstance(self.f, ca.SX | ca.MX) else self.f
         )
         if self.f.numel() != 1:
-            raise ValueError(
-                f"f: the objective must be a scalar, got shape {self.f.shape}"
-            )
+            raise ValueError(f"f: the objective must be a scalar, got shape {self.f.shape}")
         self.g = _column(self.g, self.x)
         self.p = _column(self.p, self.x)
         n, m = self.nx, self.ng
@@ -182,9 +168,7 @@ class NLP:
         ):
             bad = np.flatnonzero(lo > hi)
             if bad.size:
-                raise ValueError(
-                    f"{what}: lower bound above upper bound at index {int(bad[0])}"
-                )
+                raise ValueError(f"{what}: lower bound above upper bound at index {int(bad[0])}")
         self._functions: NLPFunctions | None = None
         self.cache: dict[Any, Any] = {}  # backends keep compiled solvers here, shared by with_bounds copies
 
@@ -256,29 +240,21 @@ class MPCC(NLP):
         self.G = _column(self.G, self.x)
         self.H = _column(self.H, self.x)
         if self.G.numel() != self.H.numel():
-            raise ValueError(
-                f"G and H must have equal length, got {self.G.numel()} and {self.H.numel()}"
-            )
+            raise ValueError(f"G and H must have equal length, got {self.G.numel()} and {self.H.numel()}")
         self._pair_fn: ca.Function | None = None
 
     @property
     def npairs(self) -> int:
         return int(self.G.numel())
 
-    def pair_values(
-        self, x: ArrayLike, p: ArrayLike | None = None
-    ) -> tuple[Array, Array]:
+    def pair_values(self, x: ArrayLike, p: ArrayLike | None = None) -> tuple[Array, Array]:
         """G(x;p) and H(x;p) as numpy arrays."""
         if self._pair_fn is None:
             self._pair_fn = ca.Function("GH", [self.x, self.p], [self.G, self.H])
-        g, h = self._pair_fn(
-            np.asarray(x, dtype=float).ravel(), self.p_value if p is None else p
-        )
+        g, h = self._pair_fn(np.asarray(x, dtype=float).ravel(), self.p_value if p is None else p)
         return np.asarray(g, dtype=float).ravel(), np.asarray(h, dtype=float).ravel()
 
-    def complementarity_residual(
-        self, x: ArrayLike, p: ArrayLike | None = None
-    ) -> dict[str, float]:
+    def complementarity_residual(self, x: ArrayLike, p: ArrayLike | None = None) -> dict[str, float]:
         """``min``: max_i min(|G_i|, |H_i|) plus sign violations; ``product``: max_i |G_i H_i|."""
         if not self.npairs:
             return {"min": 0.0, "product": 0.0, "sign": 0.0}

@@ -63,5 +63,12 @@ class BackendInfo:
 
 def failed(message: str, x0: np.ndarray, status: str = "error", raw: str = "exception") -> SolverResult:
     """A result for a solve that raised or could not start."""
-    return SolverResult(status=status, raw_status=raw, x=np.asarray(x0, float), objective=float("nan"),
-                        iterations=0, solve_time=0.0, message=message)
+    return SolverResult(
+        status=status,
+        raw_status=raw,
+        x=np.asarray(x0, float),
+        objective=float("nan"),
+        iterations=0,
+        solve_time=0.0,
+        message=message,
+    )

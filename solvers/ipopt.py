@@ -18,8 +18,14 @@ import numpy as np
 from problems.mpcc import NLP
 from solvers.base import SolverResult
 
-DEFAULTS: dict[str, Any] = {"max_iter": 3000, "tol": 1e-8, "max_wall_time": 600.0, "print_level": 0,
-                            "linear_solver": "mumps", "mu_strategy": "adaptive"}
+DEFAULTS: dict[str, Any] = {
+    "max_iter": 3000,
+    "tol": 1e-8,
+    "max_wall_time": 600.0,
+    "print_level": 0,
+    "linear_solver": "mumps",
+    "mu_strategy": "adaptive",
+}
 
 _STATUS = {
     "Solve_Succeeded": "converged",
@@ -41,8 +47,13 @@ def _solver(nlp: NLP, opts: dict[str, Any], warm: bool) -> tuple[ca.Function, fl
     t0 = time.perf_counter()
     ipopt = {k: v for k, v in opts.items()}
     if warm:
-        ipopt |= {"warm_start_init_point": "yes", "warm_start_bound_push": 1e-9, "warm_start_mult_bound_push": 1e-9,
-                  "warm_start_slack_bound_push": 1e-9, "mu_init": 1e-6}
+        ipopt |= {
+            "warm_start_init_point": "yes",
+            "warm_start_bound_push": 1e-9,
+            "warm_start_mult_bound_push": 1e-9,
+            "warm_start_slack_bound_push": 1e-9,
+            "mu_init": 1e-6,
+        }
     ipopt.setdefault("sb", "yes")
     solver = ca.nlpsol(
         f"ipopt_{nlp.name}".replace("/", "_"),

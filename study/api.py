@@ -43,14 +43,18 @@ class RunRecord:
         verdict = "SUCCESS" if self.success else "FAILED"
         extra = ""
         if self.faithful is not None:
-            extra = (f" faithful={self.faithful} drift={1e3 * self.metrics.get('drift_pos', float('nan')):.2f} mm/"
-                     f"{np.degrees(self.metrics.get('drift_theta', float('nan'))):.2f} deg")
+            extra = (
+                f" faithful={self.faithful} drift={1e3 * self.metrics.get('drift_pos', float('nan')):.2f} mm/"
+                f"{np.degrees(self.metrics.get('drift_theta', float('nan'))):.2f} deg"
+            )
         bad = f" failed={','.join(self.metrics.get('failed_checks', []))}" if not self.success else ""
-        return (f"{self.problem} [{self.solver}/{self.schedule['name']}] {verdict} status={self.status} "
-                f"obj={self.objective:.6g} iters={self.iterations} stages={len(self.stages)} "
-                f"time={self.wall_time:.2f}s (build {self.build_time:.2f}s){extra} "
-                f"viol={self.metrics.get('constraint_violation', float('nan')):.1e} "
-                f"comp={self.metrics.get('complementarity', float('nan')):.1e}{bad}")
+        return (
+            f"{self.problem} [{self.solver}/{self.schedule['name']}] {verdict} status={self.status} "
+            f"obj={self.objective:.6g} iters={self.iterations} stages={len(self.stages)} "
+            f"time={self.wall_time:.2f}s (build {self.build_time:.2f}s){extra} "
+            f"viol={self.metrics.get('constraint_violation', float('nan')):.1e} "
+            f"comp={self.metrics.get('complementarity', float('nan')):.1e}{bad}"
+        )
 
 
 def solve(

@@ -22,24 +22,44 @@ def bench_case(transcription: str, friction: str, knots: int | None, repeats: in
 
     walls, solves, builds, iters, ok = [], [], [], [], []
     for _ in range(repeats):
-        rec = solve("seed", solver="ipopt", schedule="scholtes", transcription=transcription, friction=friction,
-                    knots=knots, with_fidelity=False)
+        rec = solve(
+            "seed",
+            solver="ipopt",
+            schedule="scholtes",
+            transcription=transcription,
+            friction=friction,
+            knots=knots,
+            with_fidelity=False,
+        )
         walls.append(rec.wall_time)
         solves.append(rec.solve_time)
         builds.append(rec.build_time)
         iters.append(rec.iterations)
         ok.append(rec.success)
-    return {"transcription": transcription, "friction": friction, "knots": rec.config["knots"],
-            "repeats": repeats, "median_wall_s": statistics.median(walls), "min_wall_s": min(walls),
-            "median_build_s": statistics.median(builds), "median_solve_s": statistics.median(solves),
-            "iterations": statistics.median(iters), "stages": len(rec.stages), "success": f"{sum(ok)}/{repeats}"}
+    return {
+        "transcription": transcription,
+        "friction": friction,
+        "knots": rec.config["knots"],
+        "repeats": repeats,
+        "median_wall_s": statistics.median(walls),
+        "min_wall_s": min(walls),
+        "median_build_s": statistics.median(builds),
+        "median_solve_s": statistics.median(solves),
+        "iterations": statistics.median(iters),
+        "stages": len(rec.stages),
+        "success": f"{sum(ok)}/{repeats}",
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     repeats = int(argv[0]) if argv else REPEATS
-    cases = [("euler", "seed", None, repeats), ("euler", "complementarity", None, repeats),
-             ("euler", "seed", 40, max(1, repeats // 2)), ("collocation", "complementarity", None, 1)]
+    cases = [
+        ("euler", "seed", None, repeats),
+        ("euler", "complementarity", None, repeats),
+        ("euler", "seed", 40, max(1, repeats // 2)),
+        ("collocation", "complementarity", None, 1),
+    ]
     rows = []
     for tr, fr, n, r in cases:
         rows.append(bench_case(tr, fr, n, r))

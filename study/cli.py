@@ -23,17 +23,27 @@ class UsageError(Exception):
 
 
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="pushstudy", description="Contact-implicit trajectory optimisation of planar pushing.")
+    ap = argparse.ArgumentParser(
+        prog="pushstudy", description="Contact-implicit trajectory optimisation of planar pushing."
+    )
     sub = ap.add_subparsers(dest="command", required=True)
     s = sub.add_parser("solve", help="solve one scenario and validate the result")
     s.add_argument("scenario", help="a shipped scenario name or a path to a TOML file")
     s.add_argument("--solver", default="ipopt")
-    s.add_argument("--schedule", default="scholtes",
-                   help="a scheme name, or a JSON object such as '{\"scheme\": \"scholtes\", \"sigma0\": 0.1}'")
+    s.add_argument(
+        "--schedule",
+        default="scholtes",
+        help='a scheme name, or a JSON object such as \'{"scheme": "scholtes", "sigma0": 0.1}\'',
+    )
     s.add_argument("--transcription", default="euler", choices=TRANSCRIPTIONS)
     s.add_argument("--friction", default="seed", choices=FRICTIONS)
     s.add_argument("--knots", type=int, default=None, help="override task.knots (N >= 2)")
-    s.add_argument("--out", type=Path, default=None, help="output folder (default out/<scenario>_<transcription>_<friction>_N<knots>)")
+    s.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="output folder (default out/<scenario>_<transcription>_<friction>_N<knots>)",
+    )
     s.add_argument("--no-figure", action="store_true", help="skip trajectory.png")
     sub.add_parser("scenarios", help="list the shipped scenarios")
     m = sub.add_parser("summary", help="solve every shipped scenario with Ipopt; write a summary table and figures")
@@ -69,8 +79,9 @@ def _cmd_solve(args: argparse.Namespace) -> int:
         schedule = schedule_from(_schedule_arg(args.schedule))
     except (ScenarioError, KeyError, ValueError) as exc:
         raise UsageError(str(exc).strip("'\"")) from None
-    rec = solve(scenario, solver=args.solver, schedule=schedule, transcription=args.transcription,
-                friction=args.friction)
+    rec = solve(
+        scenario, solver=args.solver, schedule=schedule, transcription=args.transcription, friction=args.friction
+    )
     out = args.out or Path("out") / f"{scenario.name}_{args.transcription}_{args.friction}_N{scenario.knots}"
     write_outputs(rec, out, figure=not args.no_figure)
     print(rec.summary())

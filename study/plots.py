@@ -31,8 +31,9 @@ def draw_plan(ax, mpcc: MPCC, x: np.ndarray, label: str | None = None) -> None:
         ax.plot(*xs[3:5], "o", ms=6, mfc="none", mec="tab:green")
         if j < len(fb) and np.linalg.norm(fb[j]) > 1e-6:
             f = R @ fb[j]
-            ax.annotate("", xy=xs[3:5] + scale * f, xytext=xs[3:5],
-                        arrowprops={"arrowstyle": "->", "color": "k", "lw": 1.2})
+            ax.annotate(
+                "", xy=xs[3:5] + scale * f, xytext=xs[3:5], arrowprops={"arrowstyle": "->", "color": "k", "lw": 1.2}
+            )
     goal = np.asarray(sc.goal)
     gpoly = goal[:2] + V @ geo.rot(goal[2]).T
     ax.plot(*np.vstack([gpoly, gpoly[:1]]).T, "b--", lw=1, label="goal")

@@ -31,8 +31,17 @@ import numpy as np
 
 from problems.mpcc import MPCC, NLP
 
-SCHEMES = ("exact", "seed", "scholtes", "smoothing", "fischer-burmeister", "penalty", "elastic-inf",
-           "kadrani", "lin-fukushima")
+SCHEMES = (
+    "exact",
+    "seed",
+    "scholtes",
+    "smoothing",
+    "fischer-burmeister",
+    "penalty",
+    "elastic-inf",
+    "kadrani",
+    "lin-fukushima",
+)
 
 
 def _bounded_variable(expr: ca.SX, x: ca.SX, lbx: np.ndarray) -> np.ndarray:

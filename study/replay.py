@@ -42,10 +42,15 @@ def slider_rhs(y: np.ndarray, force_body: np.ndarray, point_body: np.ndarray, sc
     return np.r_[v, omega, force / scenario.mass, torque / scenario.inertia]
 
 
+def _constant(value):
+    c = np.asarray(value, float)
+    return lambda t: c
+
+
 def integrate(y0: np.ndarray, t_span: tuple[float, float], force_body, point_body, scenario) -> np.ndarray:
     """Integrate over t_span with force/point given as constants or callables of t."""
-    fb = force_body if callable(force_body) else (lambda t, c=np.asarray(force_body, float): c)
-    pb = point_body if callable(point_body) else (lambda t, c=np.asarray(point_body, float): c)
+    fb = force_body if callable(force_body) else _constant(force_body)
+    pb = point_body if callable(point_body) else _constant(point_body)
     deadline = time.perf_counter() + REPLAY_TIME_LIMIT
 
     def rhs(t: float, y: np.ndarray) -> np.ndarray:
@@ -59,8 +64,9 @@ def integrate(y0: np.ndarray, t_span: tuple[float, float], force_body, point_bod
     return sol.y[:, -1]
 
 
-def replay(scenario, times: np.ndarray, states: np.ndarray, force_body: np.ndarray, point_body: np.ndarray,
-           interpolation: str) -> np.ndarray:
+def replay(
+    scenario, times: np.ndarray, states: np.ndarray, force_body: np.ndarray, point_body: np.ndarray, interpolation: str
+) -> np.ndarray:
     """Slider states (len(times), 6) replayed from states[0] under the planned forces.
 
     ``force_body`` and ``point_body`` are (K, 2) per knot (K = N for "previous", N+1 for "linear").
@@ -72,6 +78,7 @@ def replay(scenario, times: np.ndarray, states: np.ndarray, force_body: np.ndarr
         if interpolation == "previous":
             fb, pb = force_body[n], point_body[n]
         elif interpolation == "linear":
+
             def lerp(a, t0=t0, t1=t1, n=n):
                 return lambda t: a[n] + (t - t0) / (t1 - t0) * (a[n + 1] - a[n])
 

@@ -182,10 +182,20 @@ def run(
         # a stage's point is usable when the backend converged, or when it stopped (e.g. with
         # exploding multipliers at a degenerate pair) at a point feasible for this stage
         good = finite and (res.status == "converged" or nlp.constraint_violation(res.x, p) <= sch.feas_tol)
-        stage = Stage(index, kind, sigma, res.status, res.raw_status, res.iterations, res.build_time,
-                      res.solve_time, res.objective,
-                      mpcc.constraint_violation(xb) if np.all(np.isfinite(xb)) else math.inf,
-                      _residual(mpcc, xb) if np.all(np.isfinite(xb)) else math.inf, accepted=good)
+        stage = Stage(
+            index,
+            kind,
+            sigma,
+            res.status,
+            res.raw_status,
+            res.iterations,
+            res.build_time,
+            res.solve_time,
+            res.objective,
+            mpcc.constraint_violation(xb) if np.all(np.isfinite(xb)) else math.inf,
+            _residual(mpcc, xb) if np.all(np.isfinite(xb)) else math.inf,
+            accepted=good,
+        )
         out.stages.append(stage)
         out.trace += [t | {"stage": index} for t in res.trace]
         for k, v in res.evaluations.items():
@@ -230,10 +240,22 @@ def _polish(mpcc: MPCC, backend, out: ScheduleRun, options, accept) -> None:
         res = failed(f"{type(exc).__name__}: {exc}", out.x)
     finite = bool(np.all(np.isfinite(res.x)))
     ok = res.status == "converged" and finite and (accept is None or accept(res.x))
-    out.stages.append(Stage(len(out.stages), "polish", 0.0, res.status, res.raw_status, res.iterations,
-                            res.build_time, res.solve_time if res.solve_time else time.perf_counter() - t0,
-                            res.objective, mpcc.constraint_violation(res.x) if finite else math.inf,
-                            _residual(mpcc, res.x) if finite else math.inf, accepted=ok))
+    out.stages.append(
+        Stage(
+            len(out.stages),
+            "polish",
+            0.0,
+            res.status,
+            res.raw_status,
+            res.iterations,
+            res.build_time,
+            res.solve_time if res.solve_time else time.perf_counter() - t0,
+            res.objective,
+            mpcc.constraint_violation(res.x) if finite else math.inf,
+            _residual(mpcc, res.x) if finite else math.inf,
+            accepted=ok,
+        )
+    )
     out.trace += [t | {"stage": len(out.stages) - 1} for t in res.trace]
     if ok:
         out.x, out.objective, out.raw_status, out.polished = res.x, res.objective, res.raw_status, True

@@ -28,21 +28,42 @@ def _one(task: dict) -> dict:
 
     row = dict(task)
     try:
-        rec = solve(task["scenario"], solver=task["solver"], schedule="scholtes", transcription=task["transcription"],
-                    friction=task["friction"], knots=task.get("knots"), time_limit=RUN_TIME_LIMIT)
+        rec = solve(
+            task["scenario"],
+            solver=task["solver"],
+            schedule="scholtes",
+            transcription=task["transcription"],
+            friction=task["friction"],
+            knots=task.get("knots"),
+            time_limit=RUN_TIME_LIMIT,
+        )
         m = rec.metrics
-        row |= {"knots": rec.config["knots"], "status": rec.status, "success": rec.success,
-                "faithful": rec.faithful, "objective": rec.objective, "iterations": rec.iterations,
-                "stages": len(rec.stages), "wall_time_s": rec.wall_time,
-                "constraint_violation": m.get("constraint_violation"), "complementarity": m.get("complementarity"),
-                "penetration_m": m.get("penetration"), "goal_error_m": m.get("goal_error_pos"),
-                "drift_mm": 1e3 * m.get("drift_pos", np.nan), "drift_deg": np.degrees(m.get("drift_theta", np.nan)),
-                "failed_checks": ",".join(m.get("failed_checks", []))}
+        row |= {
+            "knots": rec.config["knots"],
+            "status": rec.status,
+            "success": rec.success,
+            "faithful": rec.faithful,
+            "objective": rec.objective,
+            "iterations": rec.iterations,
+            "stages": len(rec.stages),
+            "wall_time_s": rec.wall_time,
+            "constraint_violation": m.get("constraint_violation"),
+            "complementarity": m.get("complementarity"),
+            "penetration_m": m.get("penetration"),
+            "goal_error_m": m.get("goal_error_pos"),
+            "drift_mm": 1e3 * m.get("drift_pos", np.nan),
+            "drift_deg": np.degrees(m.get("drift_theta", np.nan)),
+            "failed_checks": ",".join(m.get("failed_checks", [])),
+        }
         if task.get("figure"):
             atomic_write(Path(task["figure"]), plot_plan(rec.mpcc, rec.x, title=rec.summary().split(" time=")[0]))
     except Exception as exc:  # a crash is a row, not the end of the study
-        row |= {"status": "error", "success": False, "failed_checks": f"{type(exc).__name__}: {exc}",
-                "traceback": traceback.format_exc(limit=3)}
+        row |= {
+            "status": "error",
+            "success": False,
+            "failed_checks": f"{type(exc).__name__}: {exc}",
+            "traceback": traceback.format_exc(limit=3),
+        }
     return row
 
 
@@ -65,12 +86,29 @@ def run_summary(out: Path, solver: str = "ipopt", workers: int | None = None) ->
     for name in shipped_names():
         for tr in ("euler", "collocation"):
             for fr in ("seed", "complementarity"):
-                tasks.append({"group": "scenarios", "scenario": name, "solver": solver, "transcription": tr,
-                              "friction": fr, "figure": str(fig / f"{name}_{tr}_{fr}.png")})
+                tasks.append(
+                    {
+                        "group": "scenarios",
+                        "scenario": name,
+                        "solver": solver,
+                        "transcription": tr,
+                        "friction": fr,
+                        "figure": str(fig / f"{name}_{tr}_{fr}.png"),
+                    }
+                )
     for tr in ("euler", "collocation"):
         for n in DRIFT_KNOTS:
-            tasks.append({"group": "drift", "scenario": "seed", "solver": solver, "transcription": tr,
-                          "friction": "seed", "knots": n, "figure": str(fig / f"seed_{tr}_N{n}.png")})
+            tasks.append(
+                {
+                    "group": "drift",
+                    "scenario": "seed",
+                    "solver": solver,
+                    "transcription": tr,
+                    "friction": "seed",
+                    "knots": n,
+                    "figure": str(fig / f"seed_{tr}_N{n}.png"),
+                }
+            )
     tasks.sort(key=lambda t: t["transcription"] != "collocation")  # long runs first
     with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
         rows = list(pool.map(_one, tasks))
@@ -78,8 +116,22 @@ def run_summary(out: Path, solver: str = "ipopt", workers: int | None = None) ->
     (out).mkdir(parents=True, exist_ok=True)
     df.drop(columns=["figure"]).to_csv(out / "summary.csv", index=False)
     _drift_plot(df[df.group == "drift"], fig / "drift_vs_N.png")
-    cols = ["scenario", "transcription", "friction", "knots", "status", "success", "faithful", "objective",
-            "iterations", "wall_time_s", "complementarity", "drift_mm", "drift_deg", "failed_checks"]
+    cols = [
+        "scenario",
+        "transcription",
+        "friction",
+        "knots",
+        "status",
+        "success",
+        "faithful",
+        "objective",
+        "iterations",
+        "wall_time_s",
+        "complementarity",
+        "drift_mm",
+        "drift_deg",
+        "failed_checks",
+    ]
     sc = df[df.group == "scenarios"].sort_values(["scenario", "transcription", "friction"])
     dr = df[df.group == "drift"].sort_values(["transcription", "knots"])
     text = [

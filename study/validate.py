@@ -33,8 +33,14 @@ def pushing_trajectory(mpcc: MPCC, x: np.ndarray) -> dict[str, Any]:
     b = mpcc.unpack(x)
     meta = mpcc.meta
     N, h = meta["knots"], meta["dt"]
-    return {"t": np.arange(N + 1) * h, "X": b["X"], "U": b["U"], "lam": b["lam"], "ft": b["ft"],
-            "interpolation": meta["force_interpolation"]}
+    return {
+        "t": np.arange(N + 1) * h,
+        "X": b["X"],
+        "U": b["U"],
+        "lam": b["lam"],
+        "ft": b["ft"],
+        "interpolation": meta["force_interpolation"],
+    }
 
 
 def contact_metrics(scenario, X: np.ndarray, lam: np.ndarray, ft: np.ndarray, h: float) -> dict[str, float]:
@@ -47,8 +53,7 @@ def contact_metrics(scenario, X: np.ndarray, lam: np.ndarray, ft: np.ndarray, h:
     out = {"penetration": float(max(0.0, -sd.min()))}
     dist = np.stack([geo.point_segment_distance(pb[:K], V[k], V[(k + 1) % len(V)]) for k in range(len(V))], 1)
     out["force_gap"] = float(np.max(np.abs(lam) * dist, initial=0.0))
-    out["cone"] = float(max(np.max(np.abs(ft) - scenario.mu_pusher * lam, initial=0.0),
-                            np.max(-lam, initial=0.0), 0.0))
+    out["cone"] = float(max(np.max(np.abs(ft) - scenario.mu_pusher * lam, initial=0.0), np.max(-lam, initial=0.0), 0.0))
     slip = []
     for j in range(K):
         x = X[j]
@@ -75,8 +80,11 @@ def fidelity(scenario, traj: dict[str, Any]) -> dict[str, float]:
     pb = np.array([geo.rot(x[2]).T @ (x[3:5] - x[0:2]) for x in X[: len(lam)]])
     Y = replay(scenario, traj["t"], X, fb, pb, traj["interpolation"])
     d = Y[-1, 0:3] - X[-1, 0:3]
-    return {"drift_pos": float(np.hypot(d[0], d[1])), "drift_theta": float(abs(d[2])),
-            "replay_final": Y[-1, 0:3].tolist()}
+    return {
+        "drift_pos": float(np.hypot(d[0], d[1])),
+        "drift_theta": float(abs(d[2])),
+        "replay_final": Y[-1, 0:3].tolist(),
+    }
 
 
 def validate(mpcc: MPCC, x: np.ndarray, with_fidelity: bool = True) -> dict[str, Any]:
@@ -99,8 +107,13 @@ def validate(mpcc: MPCC, x: np.ndarray, with_fidelity: bool = True) -> dict[str,
         m["goal_error_pos"] = float(np.hypot(err[0], err[1]))
         m["goal_error_theta"] = float(err[2])
         m["goal_excess"] = float(np.max(err - np.asarray(sc.goal_tolerance)))
-        checks |= {"penetration": PENETRATION_TOL, "force_gap": FORCE_GAP_TOL, "cone": CONE_TOL,
-                   "slip": SLIP_TOL, "goal_excess": GOAL_SLACK}
+        checks |= {
+            "penetration": PENETRATION_TOL,
+            "force_gap": FORCE_GAP_TOL,
+            "cone": CONE_TOL,
+            "slip": SLIP_TOL,
+            "goal_excess": GOAL_SLACK,
+        }
         if with_fidelity:
             try:
                 m |= fidelity(sc, traj)

@@ -21,8 +21,21 @@ def test_solve_writes_result_csv_and_figure(tmp_path):
     assert doc["success"] is True and doc["force_interpolation"] == "previous"
     assert doc["scenario"]["inertia"] > 0 and len(doc["scenario"]["support_loads"]) == 4
     df = pd.read_csv(out / "trajectory.csv")
-    assert list(df.columns[:13]) == ["t", "x_s", "y_s", "theta_s", "x_p", "y_p", "vx_s", "vy_s", "omega_s",
-                                     "vx_p", "vy_p", "ux", "uy"]
+    assert list(df.columns[:13]) == [
+        "t",
+        "x_s",
+        "y_s",
+        "theta_s",
+        "x_p",
+        "y_p",
+        "vx_s",
+        "vy_s",
+        "omega_s",
+        "vx_p",
+        "vy_p",
+        "ux",
+        "uy",
+    ]
     assert {"fn_0", "ft_0", "fn_3", "ft_3"} <= set(df.columns)
     assert len(df) == 11 and df["ux"].isna().iloc[-1] and df["fn_0"].isna().iloc[-1]
     assert (out / "trajectory.png").stat().st_size > 10_000

@@ -20,7 +20,7 @@ def hermite_simpson(T, N):
     eye = np.eye(2)
     for _ in range(N):
         # unknown y = x_{n+1}; defect: slope_c - A x_c = 0 with x_c, slope_c linear in y
-        def defect(y):
+        def defect(y, x=x):
             xc = hermite_midpoint(x, y, A @ x, A @ y, h)
             return hermite_midpoint_slope(x, y, A @ x, A @ y, h) - A @ xc
 

@@ -37,7 +37,9 @@ def test_translation_stops_after_v2_over_2mug():
 def test_spin_decelerates_at_mu_sum_N_r_over_I(scenario):
     omega0 = 2.0
     r = np.asarray(scenario.support_points)
-    alpha = scenario.mu_table * np.sum(np.asarray(scenario.support_loads) * np.linalg.norm(r, axis=1)) / scenario.inertia
+    alpha = (
+        scenario.mu_table * np.sum(np.asarray(scenario.support_loads) * np.linalg.norm(r, axis=1)) / scenario.inertia
+    )
     y = np.array([0, 0, 0.1, 0, 0, omega0])
     d = slider_rhs(y, np.zeros(2), np.zeros(2), scenario)
     assert d[5] == pytest.approx(-alpha, rel=1e-9)

@@ -10,8 +10,16 @@ from study import solve
 
 def test_user_mpcc_in_a_few_lines():
     x = ca.SX.sym("x", 2)
-    mpcc = MPCC(x=x, f=(x[0] - 1) ** 2 + x[1] ** 2, lbx=[-np.inf, 0], ubx=[np.inf, np.inf], x0=[0, 0],
-                G=x[1], H=x[1] - x[0], name="jr1")
+    mpcc = MPCC(
+        x=x,
+        f=(x[0] - 1) ** 2 + x[1] ** 2,
+        lbx=[-np.inf, 0],
+        ubx=[np.inf, np.inf],
+        x0=[0, 0],
+        G=x[1],
+        H=x[1] - x[0],
+        name="jr1",
+    )
     rec = solve(mpcc, solver="ipopt", schedule="scholtes")
     assert rec.success
     assert rec.objective == pytest.approx(0.5, abs=1e-6)

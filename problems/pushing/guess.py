@@ -18,7 +18,6 @@ from problems import geometry as geo
 from problems.mpcc import MPCC
 from problems.pushing.model import SliderModel
 
-
 APPROACH_FRACTION = 1 / 3  # share of the horizon the pusher spends reaching the slider
 
 

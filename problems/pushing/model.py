@@ -100,7 +100,9 @@ class SliderModel:
         R = rot(x[2])
         return [x[5:7] + x[7] * (J @ (R @ ca.DM(ri))) for ri in self.r]
 
-    def acceleration(self, x: ca.SX, u: ca.SX, lam: ca.SX, ft: ca.SX, fdir: ca.SX, x_fric: ca.SX | None = None) -> ca.SX:
+    def acceleration(
+        self, x: ca.SX, u: ca.SX, lam: ca.SX, ft: ca.SX, fdir: ca.SX, x_fric: ca.SX | None = None
+    ) -> ca.SX:
         """[a_s (2), alpha, a_p (2)]: slider and pusher accelerations.
 
         ``fdir`` (S x 2) are the friction direction variables ``d_i`` (world frame), so that

@@ -283,4 +283,3 @@ def build(
 
     mpcc.x0 = initial_guess(mpcc, model, overrides=guess)
     return mpcc
-
