@@ -18,6 +18,13 @@ try:
 except ImportError as exc:  # pragma: no cover - casadi is a hard dependency
     MISSING["ipopt"] = str(exc)
 
+try:
+    from solvers import slsqp as _slsqp
+
+    REGISTRY["slsqp"] = BackendInfo("slsqp", _slsqp.solve, "scipy SLSQP (the fmincon analogue)", False)
+except ImportError as exc:  # pragma: no cover - scipy is a hard dependency
+    MISSING["slsqp"] = str(exc)
+
 
 def available() -> list[str]:
     return sorted(REGISTRY)

@@ -1,0 +1,66 @@
+"""SLSQP adapter: bound/row translation and known small NLPs."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from problems import MPCC, NLP
+from solvers import get
+from solvers.slsqp import constraint_rows
+from study import solve
+
+
+def test_row_translation():
+    lbg = np.array([0.0, -np.inf, 1.0, -2.0, -np.inf])
+    ubg = np.array([0.0, 3.0, np.inf, 2.0, np.inf])
+    eq, rows, sign, bound = constraint_rows(lbg, ubg)
+    assert eq.tolist() == [0]
+    # lower sides: rows 2, 3; upper sides: rows 1, 3; the free row 4 is dropped
+    assert rows.tolist() == [2, 3, 1, 3] and sign.tolist() == [1, 1, -1, -1]
+    assert bound.tolist() == [1.0, -2.0, 3.0, 2.0]
+
+
+def hs71():
+    x = ca.SX.sym("x", 4)
+    return NLP(
+        x=x,
+        f=x[0] * x[3] * (x[0] + x[1] + x[2]) + x[2],
+        g=ca.vertcat(x[0] * x[1] * x[2] * x[3], ca.sumsqr(x)),
+        lbg=[25, 40],
+        ubg=[np.inf, 40],
+        lbx=1,
+        ubx=5,
+        x0=[1, 5, 5, 1],
+        name="hs71",
+    )
+
+
+@pytest.mark.parametrize("mode", ["exact", "finite-difference"])
+def test_hs71(mode):
+    nlp = hs71()
+    res = get("slsqp").solve(nlp, nlp.x0, nlp.p_value, options={"derivatives": mode})
+    assert res.status == "converged"
+    assert res.objective == pytest.approx(17.0140173, rel=1e-6)
+    assert np.allclose(res.x, [1.0, 4.7429994, 3.8211503, 1.3794082], atol=1e-4)
+
+
+def test_equality_constrained_analytic():
+    # min x^2 + 2 y^2 s.t. x + y = 1  ->  x = 2/3, y = 1/3
+    x = ca.SX.sym("x", 2)
+    nlp = NLP(x=x, f=x[0] ** 2 + 2 * x[1] ** 2, g=x[0] + x[1], lbg=1, ubg=1)
+    res = get("slsqp").solve(nlp, nlp.x0, nlp.p_value)
+    assert np.allclose(res.x, [2 / 3, 1 / 3], atol=1e-8)
+
+
+def test_size_cap_is_skipped_not_crashed():
+    x = ca.SX.sym("x", 5)
+    nlp = NLP(x=x, f=ca.sumsqr(x))
+    res = get("slsqp").solve(nlp, nlp.x0, nlp.p_value, options={"max_variables": 3})
+    assert res.status == "skipped" and "size cap" in res.raw_status
+
+
+def test_macmpec_kth3_under_scholtes():
+    z = ca.SX.sym("z", 2)
+    mpcc = MPCC(x=z, f=0.5 * (z[0] - 1) ** 2 + (z[1] - 1) ** 2, G=z[0], H=z[1], lbx=0, x0=[0.5, 0.5], name="kth3")
+    rec = solve(mpcc, solver="slsqp", schedule="scholtes")
+    assert rec.success and rec.objective == pytest.approx(0.5, abs=1e-6)
