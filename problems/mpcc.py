@@ -215,11 +215,7 @@ class NLP:
             np.max(np.maximum(x - self.ubx, 0), initial=0.0),
         ]
         if self.ng:
-            gv = (
-                np.asarray(ca.Function("g", [self.x, self.p], [self.g])(x, pv)).ravel()
-                if self._functions is None
-                else self.functions.constraints(x, pv)
-            )
+            gv = self.functions.constraints(x, pv)
             viol += [
                 np.max(np.maximum(self.lbg - gv, 0)),
                 np.max(np.maximum(gv - self.ubg, 0)),

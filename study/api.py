@@ -102,7 +102,7 @@ def solve(
         wall_time=wall,
         metrics=metrics,
         x=res.x,
-        stages=[vars(s) | {} for s in res.stages],
+        stages=[dict(vars(s)) for s in res.stages],
         trace=res.trace,
         evaluations=dict(res.evaluations),
         config=config,
