@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -298,4 +298,4 @@ def validate(raw: dict[str, Any], source: str = "") -> Scenario:
     )
 
 
-__all__ = ["Scenario", "ScenarioError", "load", "validate", "shipped_names", "replace"]
+__all__ = ["Scenario", "ScenarioError", "load", "validate", "shipped_names"]

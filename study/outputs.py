@@ -16,8 +16,6 @@ from problems.pushing.model import STATE_NAMES
 from study.api import RunRecord
 from study.validate import THRESHOLDS, pushing_trajectory
 
-CSV_STATE = ("x_s", "y_s", "theta_s", "x_p", "y_p", "vx_s", "vy_s", "omega_s", "vx_p", "vy_p")
-
 
 def _jsonable(v: Any) -> Any:
     if isinstance(v, dict):
@@ -52,8 +50,7 @@ def trajectory_frame(rec: RunRecord) -> pd.DataFrame:
     X, U, lam, ft = traj["X"], traj["U"], traj["lam"], traj["ft"]
     n_rows = len(X)
     df = pd.DataFrame({"t": traj["t"]})
-    assert tuple(STATE_NAMES) == CSV_STATE
-    for j, name in enumerate(CSV_STATE):
+    for j, name in enumerate(STATE_NAMES):  # the CSV state columns are the model's state names
         df[name] = X[:, j]
     for j, name in enumerate(("ux", "uy")):
         col = np.full(n_rows, np.nan)

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 import numpy as np
@@ -261,4 +261,4 @@ def _polish(mpcc: MPCC, backend, out: ScheduleRun, options, accept) -> None:
         out.x, out.objective, out.raw_status, out.polished = res.x, res.objective, res.raw_status, True
 
 
-__all__ = ["Schedule", "Stage", "ScheduleRun", "schedule_from", "run", "RULES", "replace"]
+__all__ = ["Schedule", "Stage", "ScheduleRun", "schedule_from", "run", "RULES"]

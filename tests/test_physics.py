@@ -75,8 +75,7 @@ def test_casadi_model_matches_independent_replay(scenario):
     fdir = ca.SX.sym("d", model.S, 2)
     acc = ca.Function("a", [x, lam, ft, fdir], [model.acceleration(x, ca.DM.zeros(2), lam, ft, fdir)])
     vel = ca.Function("v", [x], [ca.horzcat(*model.support_velocities(x)).T])
-    _, n, _ = geo.side_frames(np.asarray(scenario.vertices))
-    t, _, _ = geo.side_frames(np.asarray(scenario.vertices))
+    t, n, _ = geo.side_frames(np.asarray(scenario.vertices))
     for _ in range(5):
         xv = rng.normal(size=10) * 0.2
         lv, fv = rng.uniform(0, 3, model.M), rng.normal(size=model.M)
