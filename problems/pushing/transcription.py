@@ -32,11 +32,19 @@ Table friction at support point i, ``f_i = -mu_t N_i d_i`` with direction variab
 
 With complementarity ``v_i != 0`` forces ``d_i = v_i/|v_i|`` and ``v_i = 0`` leaves ``d_i``
 anywhere in the unit disk (static friction). Where the task fixes the slider's velocity to zero
-(the start, and the goal with ``rest_at_goal``) the link rows would have zero gradient, so
-there the friction is simply static: ``|d_i|^2 <= 1``. With Euler the friction of step n is tied to the
-velocity at the END of the step, ``v_{n+1}`` (as time-stepping methods do): tied to the
-start, a slider at rest would get free friction and the optimiser would use the table to
-push.
+(the start, and the goal with ``rest_at_goal``) the link rows would have zero gradient and
+the friction would be free in its disk, which the optimiser uses to push. So friction is
+tied to the velocity it acts against over the step: with Euler the friction of step n is
+tied to the velocity at the END of the step, ``v_{n+1}`` (as time-stepping methods do; the
+last step, ending at rest by constraint, keeps static friction ``|d_i|^2 <= 1``); with
+collocation a rest knot takes the friction of the adjacent midpoint (the one-sided limit
+of the motion next to it). Measured on the seed task, collocation with complementarity
+friction: free friction at the rest knots gave a valid plan that drifted 25.5 mm in the
+force replay; tied, 0.01 mm.
+
+At a collocation midpoint the contact force is the mean of the two knot forces; its pairs
+are written per knot force, ``lambda_n perp gap_c`` and ``lambda_{n+1} perp gap_c`` (the same
+condition, as both are >= 0, without redundant sign rows that make the relaxed NLP degenerate).
 
 Dynamics. Euler (seed IV.A), with friction implicit in velocity::
 
@@ -180,7 +188,7 @@ def build(
     C = _Constraints()
     xs = [X[n, :].T for n in range(N + 1)]
 
-    def contact(c: int, x: ca.SX, lam: ca.SX, ft: ca.SX) -> None:
+    def contact(c: int, x: ca.SX, lam: ca.SX, ft: ca.SX, pair_with: tuple[ca.SX, ...] | None = None) -> None:
         d, cc, w = model.side_coordinates(x)
         gap, slip = GAP[c, :].T, SLIP[c, :].T
         C.geq(gap - d)
@@ -191,8 +199,11 @@ def build(
         C.geq(slip + h * w)
         C.geq(model.mu_p * lam - ft)
         C.geq(model.mu_p * lam + ft)
-        C.pair(lam, gap, f"contact[{c}]")
-        C.pair(lam, slip, f"noslip[{c}]")
+        # at a midpoint lam is the mean of two knot forces (>= 0): pair each knot force with the
+        # midpoint's gap and slip instead (the same condition, without redundant sign rows)
+        for lam_i in pair_with or (lam,):
+            C.pair(lam_i, gap, f"contact[{c}]")
+            C.pair(lam_i, slip, f"noslip[{c}]")
 
     def outside(j: int, x: ca.SX) -> None:
         d, _, _ = model.side_coordinates(x)
@@ -231,9 +242,19 @@ def build(
             outside(n, xs[n])
     else:
 
+        # friction directions at every knot and midpoint; at a rest knot (velocity fixed to
+        # zero) the friction is that of the adjacent motion, tied to the neighbouring
+        # midpoint's velocity (the one-sided limit), so it cannot push a slider at rest.
+        pts = [xs[j // 2] if j % 2 == 0 else XC[j // 2, :].T for j in range(2 * N + 1)]
+        rest_knots = {0} | ({2 * N} if scenario.rest_at_goal else set())
+        fdirs = {j: friction_link(j, pts[j]) for j in range(2 * N + 1) if j not in rest_knots}
+        for j in rest_knots:
+            V.bound("fdir", (j, slice(None)), 0.0, 0.0)  # unused: fixed
+            V.bound("speed", (j, slice(None)), 0.0, 0.0)
+            fdirs[j] = fdirs[1 if j == 0 else 2 * N - 1]
+
         def f_at(j: int, x: ca.SX, u: ca.SX, lam: ca.SX, ft: ca.SX) -> ca.SX:
-            rest = j == 0 or (j == 2 * N and scenario.rest_at_goal)
-            return model.state_derivative(x, u, lam, ft, friction_link(j, x, at_rest=rest))
+            return model.state_derivative(x, u, lam, ft, fdirs[j])
 
         fk = [f_at(2 * n, xs[n], U[n, :].T, LAM[n, :].T, FT[n, :].T) for n in range(N + 1)]
         for n in range(N + 1):
@@ -247,7 +268,7 @@ def build(
             uc = (U[n, :] + U[n + 1, :]).T / 2
             xdot_c = hermite_midpoint_slope(xs[n], xs[n + 1], fk[n], fk[n + 1], h)
             C.eq(xdot_c - f_at(2 * n + 1, xc, uc, lam_c, ft_c))
-            contact(2 * n + 1, xc, lam_c, ft_c)
+            contact(2 * n + 1, xc, lam_c, ft_c, pair_with=(LAM[n, :].T, LAM[n + 1, :].T))
             outside(2 * n + 1, xc)
 
     # ------------------------------------------------------------------ objective

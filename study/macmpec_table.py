@@ -1,0 +1,176 @@
+"""The MacMPEC validation table: every relaxation scheme x backend on the 21-problem subset.
+
+Each cell is one :func:`study.solve` run (the scheme's default schedule, see
+``study.schedules.Schedule``) classified by :func:`problems.macmpec.classify` from the
+returned point: ``solved`` (valid to 1e-6 and at the best known value), ``feasible``
+(valid, other value) or ``failed``. Writes ``macmpec.md`` and ``macmpec.csv`` under OUT
+(``make macmpec``). Runs go through a process pool; a run that raises or exceeds the
+per-run limit is a ``failed`` row with the reason, never a crash of the table.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import os
+import platform
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+RUN_TIME_LIMIT = 60.0  # s per (problem, backend, scheme)
+CLASSES = ("solved", "feasible", "failed")
+
+
+def _one(task: dict) -> dict:
+    from problems.macmpec import PROBLEMS, classify
+    from study.api import solve
+
+    row = dict(task)
+    try:
+        mpcc = PROBLEMS[task["problem"]]()
+        rec = solve(mpcc, solver=task["backend"], schedule=task["scheme"], time_limit=RUN_TIME_LIMIT)
+        m = rec.metrics
+        row |= {
+            "f_star": mpcc.meta["f_star"],
+            "objective": rec.objective,
+            "result": classify(mpcc, rec.x, rec.objective, rec.success),
+            "status": rec.status,
+            "success": rec.success,
+            "iterations": rec.iterations,
+            "stages": len(rec.stages),
+            "polished": any(s["kind"] == "polish" and s["accepted"] for s in rec.stages),
+            "wall_time_s": rec.wall_time,
+            "constraint_violation": m.get("constraint_violation"),
+            "complementarity": m.get("complementarity"),
+            "note": ",".join(m.get("failed_checks", [])),
+        }
+    except Exception as exc:  # a crash is a row
+        row |= {"result": "failed", "status": "error", "success": False, "note": f"{type(exc).__name__}: {exc}"}
+    return row
+
+
+def tasks(backends: list[str] | None = None, schemes: list[str] | None = None) -> list[dict]:
+    from problems.macmpec import PROBLEMS
+    from solvers import available
+    from study.relaxation import SCHEMES
+
+    backends = backends or [b for b in ("ipopt", "slsqp", "sqp", "casadi-sqp", "snopt") if b in available()]
+    return [
+        {"problem": p, "backend": b, "scheme": s} for b in backends for s in (schemes or SCHEMES) for p in PROBLEMS
+    ]
+
+
+def run_table(tasks_: list[dict], workers: int | None = None) -> pd.DataFrame:
+    workers = workers or os.cpu_count() or 1
+    if workers == 1:
+        rows = [_one(t) for t in tasks_]
+    else:
+        with ProcessPoolExecutor(workers) as pool:
+            rows = list(pool.map(_one, tasks_, chunksize=4))
+    return pd.DataFrame(rows)
+
+
+def totals(df: pd.DataFrame) -> pd.DataFrame:
+    """Counts of solved / feasible / failed per backend x scheme, best first."""
+    t = df.pivot_table(index=["backend", "scheme"], columns="result", values="problem", aggfunc="count", fill_value=0)
+    for c in CLASSES:
+        if c not in t:
+            t[c] = 0
+    t = t[list(CLASSES)].astype(int)
+    t["time_s"] = df.groupby(["backend", "scheme"])["wall_time_s"].sum()
+    return t.sort_values(["solved", "feasible", "time_s"], ascending=[False, False, True]).reset_index()
+
+
+def _symbol(result: str) -> str:
+    return {"solved": "S", "feasible": "f", "failed": "x"}.get(result, "?")
+
+
+def matrix(df: pd.DataFrame, backend: str) -> pd.DataFrame:
+    sub = df[df.backend == backend]
+    m = sub.pivot(index="problem", columns="scheme", values="result").map(_symbol)
+    return m.reindex(sorted(m.index))
+
+
+def _md_table(df: pd.DataFrame, index: bool = False) -> str:
+    if index:
+        df = df.reset_index()
+    cols = [str(c) for c in df.columns]
+
+    def cell(v) -> str:
+        if isinstance(v, float):
+            return "" if np.isnan(v) else f"{v:.3g}"
+        return str(v)
+
+    head = "| " + " | ".join(cols) + " |\n|" + "---|" * len(cols) + "\n"
+    return head + "".join("| " + " | ".join(cell(v) for v in r) + " |\n" for r in df.itertuples(index=False))
+
+
+def write(df: pd.DataFrame, out: Path) -> Path:
+    from study.outputs import atomic_write
+
+    out.mkdir(parents=True, exist_ok=True)
+    n_problems = df.problem.nunique()
+    tot = totals(df)
+    lines = [
+        "# MacMPEC subset: relaxation schemes x backends",
+        "",
+        f"Generated {dt.datetime.now(dt.UTC):%Y-%m-%d %H:%M} UTC on {platform.machine()}, "
+        f"{os.cpu_count()} cores, Python {platform.python_version()} by `make macmpec`. "
+        f"{n_problems} problems from `../shared/macmpec/PROBLEMS.md`. A result is **solved** (S) when "
+        "the returned point satisfies every constraint and complementarity to 1e-6 and its objective "
+        "is within 1e-4 max(1, |f*|) of the best known value, **feasible** (f) when it is valid but at "
+        "another value, **failed** (x) otherwise: decided from the point, not from the solver's flag. "
+        "Each scheme runs its default schedule (`study/schedules.py`); `exact` is one unrelaxed solve.",
+        "",
+        "## Totals",
+        "",
+        _md_table(tot),
+    ]
+    best = tot.iloc[0]
+    lines += [
+        f"Best: **{best.backend} + {best.scheme}**, {best.solved}/{n_problems} solved to the best known value.",
+        "",
+    ]
+    unsolved = sorted(set(df.problem) - set(df[df.result == "solved"].problem))
+    lines += [
+        "Problems that no scheme and backend solved: " + (", ".join(unsolved) if unsolved else "none") + ".",
+        "",
+    ]
+    for backend in df.backend.unique():
+        lines += [f"## Per problem: {backend}", "", _md_table(matrix(df, backend), index=True)]
+        bad = df[(df.backend == backend) & (df.result != "solved")]
+        if len(bad):
+            lines += ["Not solved (objective found vs best known; checks failed or error):", ""]
+            lines += [
+                f"- {r.problem} / {r.scheme}: {r.result}, f = {r.objective:.6g} (f* = {r.f_star:g}), "
+                f"status {r.status}{'; ' + r.note if isinstance(r.note, str) and r.note else ''}"
+                for r in bad.sort_values(["problem", "scheme"]).itertuples()
+            ]
+            lines.append("")
+    atomic_write(out / "macmpec.csv", df.to_csv(index=False).encode())
+    md = out / "macmpec.md"
+    atomic_write(md, ("\n".join(lines) + "\n").encode())
+    return md
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m study.macmpec_table", description=__doc__.split("\n")[0])
+    ap.add_argument("--out", type=Path, default=Path("results"))
+    ap.add_argument("--backend", action="append", help="backend(s); default: every installed one")
+    ap.add_argument("--scheme", action="append", help="scheme(s); default: all")
+    ap.add_argument("--workers", type=int, default=None)
+    args = ap.parse_args(argv)
+    df = run_table(tasks(args.backend, args.scheme), workers=args.workers)
+    md = write(df, args.out)
+    tot = totals(df)
+    print(tot.to_string(index=False))
+    print(f"wrote {md}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
