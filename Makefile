@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: study test bench lint clean
+.PHONY: study macmpec schemes test bench lint clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -14,6 +14,14 @@ $(STAMP): pyproject.toml
 
 study: $(STAMP)
 	$(PY) -m study summary --out results
+	$(PY) -m study.macmpec_table --out results
+	$(PY) -m study.seed_schemes --out results
+
+macmpec: $(STAMP)
+	$(PY) -m study.macmpec_table --out results
+
+schemes: $(STAMP)
+	$(PY) -m study.seed_schemes --out results
 
 test: $(STAMP)
 	$(PY) -m pytest -q

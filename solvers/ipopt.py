@@ -8,6 +8,7 @@ Ipopt as is.
 
 from __future__ import annotations
 
+import re
 import time
 from collections.abc import Mapping
 from typing import Any
@@ -56,7 +57,7 @@ def _solver(nlp: NLP, opts: dict[str, Any], warm: bool) -> tuple[ca.Function, fl
         }
     ipopt.setdefault("sb", "yes")
     solver = ca.nlpsol(
-        f"ipopt_{nlp.name}".replace("/", "_"),
+        "ipopt_" + re.sub(r"[^A-Za-z0-9]+", "_", nlp.name).strip("_"),  # CasADi: letters, digits, single _
         "ipopt",
         {"x": nlp.x, "f": nlp.f, "g": nlp.g, "p": nlp.p},
         {"ipopt": ipopt, "print_time": False, "error_on_fail": False, "record_time": True},

@@ -95,7 +95,7 @@ def solve(
         raw_status=res.raw_status,
         success=bool(metrics["success"]),
         faithful=metrics.get("faithful"),
-        objective=float(res.objective),
+        objective=float(metrics.get("objective_check", np.nan)),  # the MPCC objective at the returned point
         iterations=res.iterations,
         build_time=t_build + res.build_time,
         solve_time=res.solve_time,

@@ -14,7 +14,11 @@ import statistics
 import sys
 from pathlib import Path
 
+import numpy as np
+
 REPEATS = 5
+SCALING_KNOTS = (10, 20, 40, 80)
+FULL_RUN_LIMIT = 600.0  # s, cap of the full SLSQP run
 
 
 def bench_case(transcription: str, friction: str, knots: int | None, repeats: int) -> dict:
@@ -51,6 +55,94 @@ def bench_case(transcription: str, friction: str, knots: int | None, repeats: in
     }
 
 
+def _table(rows: list[dict]) -> list[str]:
+    cols = list(dict.fromkeys(k for r in rows for k in r))
+    out = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for r in rows:
+        out.append("| " + " | ".join(_fmt(r.get(c, "")) for c in cols) + " |")
+    return out
+
+
+def _fmt(v) -> str:
+    return f"{v:.3g}" if isinstance(v, float) else str(v)
+
+
+def slsqp_section(scaling_knots=SCALING_KNOTS) -> list[str]:
+    """SLSQP exact vs finite differences, SLSQP vs Ipopt, scaling in N (fresh process per case)."""
+    from study.api import solve
+    from study.bench_slsqp import run_case
+
+    lines = ["", "## SLSQP", ""]
+    modes = [run_case("slsqp", 10, "exact", 10), run_case("slsqp", 10, "finite-difference", 10)]
+    ipopt1 = run_case("ipopt", 10, "exact", 10)
+    for r in modes + [ipopt1]:
+        print(r, flush=True)
+    ex, fd = modes
+    lines += [
+        "One scholtes stage (sigma = 1e-2) of the seed task, N = 10, from the same start point, 10 iterations:",
+        "",
+        *_table(modes + [ipopt1]),
+        "",
+    ]
+    if "s_per_iter" in ex and "s_per_iter" in fd:
+        lines.append(
+            f"- finite-difference / exact derivatives, time per iteration: **{fd['s_per_iter'] / ex['s_per_iter']:.2f}x**"
+            f" ({fd['f_evals']} vs {ex['f_evals']} objective and {fd['g_evals']} vs {ex['g_evals']} constraint evaluations)."
+        )
+    if "s_per_iter" in ex and "s_per_iter" in ipopt1:
+        lines.append(f"- SLSQP / Ipopt, time per iteration: **{ex['s_per_iter'] / ipopt1['s_per_iter']:.0f}x**.")
+    full = []
+    for solver in ("ipopt", "slsqp"):
+        rec = solve("seed", solver=solver, schedule="scholtes", with_fidelity=False, time_limit=FULL_RUN_LIMIT)
+        full.append(
+            {
+                "solver": solver,
+                "success": rec.success,
+                "status": rec.status,
+                "raw_status": rec.raw_status,
+                "stages": len(rec.stages),
+                "iterations": rec.iterations,
+                "wall_s": rec.wall_time,
+                "complementarity": rec.metrics.get("complementarity"),
+                "violation": rec.metrics.get("constraint_violation"),
+            }
+        )
+        print(full[-1], flush=True)
+    lines += [
+        "",
+        f"Full scholtes schedule on the seed task (N = 10, cap {FULL_RUN_LIMIT:g} s), exact derivatives:",
+        "",
+        *_table(full),
+        "",
+        f"- SLSQP / Ipopt wall time to the validated outcome: **{full[1]['wall_s'] / full[0]['wall_s']:.0f}x** "
+        f"(Ipopt success={full[0]['success']}, SLSQP success={full[1]['success']}).",
+        "",
+    ]
+    scaling = []
+    for n in scaling_knots:
+        for solver in ("slsqp", "ipopt"):
+            scaling.append(run_case(solver, n, "exact", 5 if solver == "slsqp" else 10))
+            print(scaling[-1], flush=True)
+    lines += [
+        "Scaling in N: one scholtes stage, SLSQP 5 iterations and Ipopt 10, exact derivatives, size cap lifted; "
+        "`peak_rss_mb` is the process's peak resident memory, `solve_rss_growth_mb` its growth during the solve:",
+        "",
+        *_table(scaling),
+        "",
+    ]
+    sl = [r for r in scaling if r["solver"] == "slsqp" and "s_per_iter" in r]
+    if len(sl) >= 2:
+        k = np.polyfit(np.log([r["knots"] for r in sl]), np.log([r["s_per_iter"] for r in sl]), 1)[0]
+        lines.append(
+            f"- SLSQP time per iteration grows as N^{k:.2f} (least-squares slope over N = {[r['knots'] for r in sl]})."
+        )
+    ip = [r for r in scaling if r["solver"] == "ipopt" and "s_per_iter" in r]
+    if len(ip) >= 2:
+        k = np.polyfit(np.log([r["knots"] for r in ip]), np.log([r["s_per_iter"] for r in ip]), 1)[0]
+        lines.append(f"- Ipopt time per iteration grows as N^{k:.2f}.")
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     repeats = int(argv[0]) if argv else REPEATS
@@ -64,17 +156,16 @@ def main(argv: list[str] | None = None) -> int:
     for tr, fr, n, r in cases:
         rows.append(bench_case(tr, fr, n, r))
         print(rows[-1], flush=True)
-    cols = list(rows[0])
     lines = [
-        "# Benchmark: seed scenario, Ipopt, scholtes schedule\n",
+        "# Benchmarks\n",
         f"{dt.datetime.now(dt.UTC):%Y-%m-%d %H:%M UTC}; {platform.processor() or platform.machine()}, "
-        f"{os.cpu_count()} cores; Python {platform.python_version()}. Wall time covers build, all stages, "
-        "polish and validation without the replay.\n",
-        "| " + " | ".join(cols) + " |",
-        "|" + "---|" * len(cols),
+        f"{os.cpu_count()} cores; Python {platform.python_version()}. Timings are measured on a shared machine: "
+        "read ratios within one run, not absolute values across runs.\n",
+        "## Ipopt on the seed scenario (scholtes schedule)\n",
+        "Wall time covers build, all stages, polish and validation without the replay.\n",
+        *_table(rows),
     ]
-    for r in rows:
-        lines.append("| " + " | ".join(f"{v:.3g}" if isinstance(v, float) else str(v) for v in r.values()) + " |")
+    lines += slsqp_section()
     Path("results").mkdir(exist_ok=True)
     Path("results/bench.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -13,11 +13,13 @@ from __future__ import annotations
 import datetime as dt
 import os
 import platform
-from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+
+from study.parallel import pool
 
 RUN_TIME_LIMIT = 60.0  # s per (problem, backend, scheme)
 CLASSES = ("solved", "feasible", "failed")
@@ -26,11 +28,15 @@ CLASSES = ("solved", "feasible", "failed")
 def _one(task: dict) -> dict:
     from problems.macmpec import PROBLEMS, classify
     from study.api import solve
+    from study.schedules import schedule_from
 
     row = dict(task)
     try:
         mpcc = PROBLEMS[task["problem"]]()
-        rec = solve(mpcc, solver=task["backend"], schedule=task["scheme"], time_limit=RUN_TIME_LIMIT)
+        schedule = schedule_from(task["scheme"])
+        if task.get("sigma0") is not None and schedule.scheme != "exact":
+            schedule = replace(schedule, sigma0=float(task["sigma0"]))
+        rec = solve(mpcc, solver=task["backend"], schedule=schedule, time_limit=RUN_TIME_LIMIT)
         m = rec.metrics
         row |= {
             "f_star": mpcc.meta["f_star"],
@@ -51,15 +57,25 @@ def _one(task: dict) -> dict:
     return row
 
 
-def tasks(backends: list[str] | None = None, schemes: list[str] | None = None) -> list[dict]:
+SIGMA0 = (1e-2, 1.0, 10.0)  # initial sigma: the package default (tuned on pushing), the published one, and larger
+
+
+def tasks(
+    backends: list[str] | None = None, schemes: list[str] | None = None, sigma0s: list[float] | None = None
+) -> list[dict]:
+    """The grid: backend x scheme x sigma0 x problem (``exact`` has no sigma: one column)."""
     from problems.macmpec import PROBLEMS
     from solvers import available
     from study.relaxation import SCHEMES
 
     backends = backends or [b for b in ("ipopt", "slsqp", "sqp", "casadi-sqp", "snopt") if b in available()]
-    return [
-        {"problem": p, "backend": b, "scheme": s} for b in backends for s in (schemes or SCHEMES) for p in PROBLEMS
-    ]
+    out = []
+    for b in backends:
+        for s in schemes or SCHEMES:
+            for s0 in [None] if s == "exact" else (sigma0s or SIGMA0):
+                label = s if s0 is None else f"{s} s0={s0:g}"
+                out += [{"problem": p, "backend": b, "scheme": s, "sigma0": s0, "schedule": label} for p in PROBLEMS]
+    return out
 
 
 def run_table(tasks_: list[dict], workers: int | None = None) -> pd.DataFrame:
@@ -67,19 +83,20 @@ def run_table(tasks_: list[dict], workers: int | None = None) -> pd.DataFrame:
     if workers == 1:
         rows = [_one(t) for t in tasks_]
     else:
-        with ProcessPoolExecutor(workers) as pool:
-            rows = list(pool.map(_one, tasks_, chunksize=4))
+        with pool(workers) as ex:
+            rows = list(ex.map(_one, tasks_, chunksize=4))
     return pd.DataFrame(rows)
 
 
 def totals(df: pd.DataFrame) -> pd.DataFrame:
     """Counts of solved / feasible / failed per backend x scheme, best first."""
-    t = df.pivot_table(index=["backend", "scheme"], columns="result", values="problem", aggfunc="count", fill_value=0)
+    t = df.pivot_table(index=["backend", "schedule"], columns="result", values="problem", aggfunc="count", fill_value=0)
     for c in CLASSES:
         if c not in t:
             t[c] = 0
     t = t[list(CLASSES)].astype(int)
-    t["time_s"] = df.groupby(["backend", "scheme"])["wall_time_s"].sum()
+    t["time_s"] = df.groupby(["backend", "schedule"])["wall_time_s"].sum()
+    t["iterations"] = df.groupby(["backend", "schedule"])["iterations"].sum()
     return t.sort_values(["solved", "feasible", "time_s"], ascending=[False, False, True]).reset_index()
 
 
@@ -89,7 +106,7 @@ def _symbol(result: str) -> str:
 
 def matrix(df: pd.DataFrame, backend: str) -> pd.DataFrame:
     sub = df[df.backend == backend]
-    m = sub.pivot(index="problem", columns="scheme", values="result").map(_symbol)
+    m = sub.pivot(index="problem", columns="schedule", values="result").map(_symbol)
     return m.reindex(sorted(m.index))
 
 
@@ -122,7 +139,8 @@ def write(df: pd.DataFrame, out: Path) -> Path:
         "the returned point satisfies every constraint and complementarity to 1e-6 and its objective "
         "is within 1e-4 max(1, |f*|) of the best known value, **feasible** (f) when it is valid but at "
         "another value, **failed** (x) otherwise: decided from the point, not from the solver's flag. "
-        "Each scheme runs its default schedule (`study/schedules.py`); `exact` is one unrelaxed solve.",
+        "Each scheme runs its default schedule (`study/schedules.py`: kappa = 0.1, sigma_min = 1e-12, "
+        "recovery and polish on) from three initial sigma0 (`s0`); `exact` is one unrelaxed solve, no polish.",
         "",
         "## Totals",
         "",
@@ -130,7 +148,7 @@ def write(df: pd.DataFrame, out: Path) -> Path:
     ]
     best = tot.iloc[0]
     lines += [
-        f"Best: **{best.backend} + {best.scheme}**, {best.solved}/{n_problems} solved to the best known value.",
+        f"Best: **{best.backend} + {best.schedule}**, {best.solved}/{n_problems} solved to the best known value.",
         "",
     ]
     unsolved = sorted(set(df.problem) - set(df[df.result == "solved"].problem))
@@ -144,9 +162,9 @@ def write(df: pd.DataFrame, out: Path) -> Path:
         if len(bad):
             lines += ["Not solved (objective found vs best known; checks failed or error):", ""]
             lines += [
-                f"- {r.problem} / {r.scheme}: {r.result}, f = {r.objective:.6g} (f* = {r.f_star:g}), "
+                f"- {r.problem} / {r.schedule}: {r.result}, f = {r.objective:.6g} (f* = {r.f_star:g}), "
                 f"status {r.status}{'; ' + r.note if isinstance(r.note, str) and r.note else ''}"
-                for r in bad.sort_values(["problem", "scheme"]).itertuples()
+                for r in bad.sort_values(["problem", "schedule"]).itertuples()
             ]
             lines.append("")
     atomic_write(out / "macmpec.csv", df.to_csv(index=False).encode())
@@ -162,9 +180,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=Path("results"))
     ap.add_argument("--backend", action="append", help="backend(s); default: every installed one")
     ap.add_argument("--scheme", action="append", help="scheme(s); default: all")
+    ap.add_argument("--sigma0", action="append", type=float, help=f"initial sigma(s); default {SIGMA0}")
     ap.add_argument("--workers", type=int, default=None)
     args = ap.parse_args(argv)
-    df = run_table(tasks(args.backend, args.scheme), workers=args.workers)
+    df = run_table(tasks(args.backend, args.scheme, args.sigma0), workers=args.workers)
     md = write(df, args.out)
     tot = totals(df)
     print(tot.to_string(index=False))

@@ -84,7 +84,7 @@ def schedule_from(spec: str | Mapping[str, Any] | Schedule | None) -> Schedule:
     if isinstance(spec, str):
         if spec not in SCHEMES:
             raise ValueError(f"schedule: {spec!r} is not one of {', '.join(SCHEMES)}")
-        return Schedule(scheme=spec, max_stages=1) if spec == "exact" else Schedule(scheme=spec)
+        return Schedule(scheme=spec, max_stages=1, polish=False) if spec == "exact" else Schedule(scheme=spec)
     allowed = {f.name for f in fields(Schedule)}
     unknown = set(spec) - allowed
     if unknown:

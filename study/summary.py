@@ -11,11 +11,12 @@ import datetime as dt
 import os
 import platform
 import traceback
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+
+from study.parallel import pool
 
 RUN_TIME_LIMIT = 90.0  # s per run (keeps `make study` near 15 minutes on 2 cores)
 DRIFT_KNOTS = (10, 20, 40)
@@ -110,8 +111,8 @@ def run_summary(out: Path, solver: str = "ipopt", workers: int | None = None) ->
                 }
             )
     tasks.sort(key=lambda t: t["transcription"] != "collocation")  # long runs first
-    with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
-        rows = list(pool.map(_one, tasks))
+    with pool(workers) as ex:
+        rows = list(ex.map(_one, tasks))
     df = pd.DataFrame(rows)
     (out).mkdir(parents=True, exist_ok=True)
     df.drop(columns=["figure"]).to_csv(out / "summary.csv", index=False)

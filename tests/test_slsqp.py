@@ -64,3 +64,52 @@ def test_macmpec_kth3_under_scholtes():
     mpcc = MPCC(x=z, f=0.5 * (z[0] - 1) ** 2 + (z[1] - 1) ** 2, G=z[0], H=z[1], lbx=0, x0=[0.5, 0.5], name="kth3")
     rec = solve(mpcc, solver="slsqp", schedule="scholtes")
     assert rec.success and rec.objective == pytest.approx(0.5, abs=1e-6)
+
+
+def test_bound_constrained_quadratic_is_clipped_target():
+    # min sum (x_i - c_i)^2 on [0, 1]^3  ->  x = clip(c, 0, 1)
+    c = np.array([-0.5, 0.3, 2.0])
+    x = ca.SX.sym("x", 3)
+    nlp = NLP(x=x, f=ca.sumsqr(x - c), lbx=0, ubx=1, x0=[0.5, 0.5, 0.5])
+    res = get("slsqp").solve(nlp, nlp.x0, nlp.p_value)
+    assert res.status == "converged"
+    np.testing.assert_allclose(res.x, np.clip(c, 0, 1), atol=1e-8)
+
+
+def test_finite_difference_mode_agrees_with_exact_mode():
+    nlp = hs71()
+    a = get("slsqp").solve(nlp, nlp.x0, nlp.p_value, options={"derivatives": "exact"})
+    b = get("slsqp").solve(nlp, nlp.x0, nlp.p_value, options={"derivatives": "finite-difference"})
+    np.testing.assert_allclose(a.x, b.x, atol=1e-5)
+    assert b.evaluations["f"] > a.evaluations["f"]  # scipy's differences cost objective evaluations
+
+
+@pytest.mark.parametrize("name", ["kth1", "kth2", "jr1", "jr2", "scale1", "gauvin", "bard1", "nash1", "ralph2"])
+def test_macmpec_subset_under_scholtes(name):
+    from problems.macmpec import PROBLEMS, classify
+
+    mpcc = PROBLEMS[name]()
+    rec = solve(mpcc, solver="slsqp", schedule="scholtes")
+    assert classify(mpcc, rec.x, rec.objective, rec.success) == "solved", (rec.objective, rec.metrics)
+
+
+def test_seed_scenario_result_is_what_the_validator_says():
+    """A short SLSQP run on the seed task: whatever SLSQP reports, success is the validator's verdict."""
+    from study.validate import validate
+
+    rec = solve("seed", solver="slsqp", schedule={"scheme": "scholtes", "max_stages": 2}, options={"max_iter": 25})
+    assert rec.stages and all(s["status"] in ("converged", "max_iter", "error", "infeasible") for s in rec.stages)
+    again = validate(rec.mpcc, rec.x, with_fidelity=False)
+    assert rec.success == again["success"]
+    assert not rec.success  # 25 iterations cannot schedule the contacts; the record must not pretend
+    assert rec.stages[0]["raw_status"]  # SLSQP's own exit mode is kept
+
+
+def test_wall_time_limit_ends_as_timeout():
+    from problems import build_pushing, load_scenario
+    from study.relaxation import relax
+
+    mpcc = build_pushing(load_scenario("seed"))
+    nlp = relax(mpcc, "scholtes")
+    res = get("slsqp").solve(nlp, nlp.x0, np.r_[mpcc.p_value, 1e-2], options={"max_wall_time": 0.2})
+    assert res.status == "timeout" and res.iterations >= 1 and np.all(np.isfinite(res.x))

@@ -19,6 +19,7 @@ from problems.mpcc import MPCC
 from problems.pushing.model import SliderModel
 
 APPROACH_FRACTION = 1 / 3  # share of the horizon the pusher spends reaching the slider
+GAMMA_FLOOR = 1e-3  # m/s, smallest start value of the complementarity friction's speed gamma
 
 
 def _behind_point(model: SliderModel, direction_body: np.ndarray) -> np.ndarray:
@@ -102,11 +103,17 @@ def initial_guess(mpcc: MPCC, model: SliderModel, overrides: dict[str, np.ndarra
     for j, x in enumerate(nonpen):
         weights[j, int(np.argmax(np.asarray(geom(x)[0]).ravel()))] = 1.0
     put("w", weights)
+    # friction: seed d = v/|v|_delta, s = |v|_delta (> 0, so the link rows v = d s have full rank);
+    # complementarity: v = gamma d with gamma >= GAMMA_FLOOR, d = v/gamma (at rest: d = 0, gamma small)
+    delta = meta.get("speed_smoothing", 1e-3)
     dirs, speeds = [], []
     for x in fric:
         v = np.asarray(vel(x))
-        s = np.linalg.norm(v, axis=1)
-        dirs.append(np.where(s[:, None] > 1e-9, v / np.maximum(s, 1e-300)[:, None], 0.0).ravel())
+        if meta["friction"] == "seed":
+            s = np.sqrt(np.sum(v**2, axis=1) + delta**2)
+        else:
+            s = np.maximum(np.linalg.norm(v, axis=1), GAMMA_FLOOR)
+        dirs.append((v / s[:, None]).ravel())
         speeds.append(s)
     put("fdir", np.array(dirs))
     put("speed", np.array(speeds))

@@ -241,7 +241,6 @@ def build(
         for n in range(N + 1):
             outside(n, xs[n])
     else:
-
         # friction directions at every knot and midpoint; at a rest knot (velocity fixed to
         # zero) the friction is that of the adjacent motion, tied to the neighbouring
         # midpoint's velocity (the one-sided limit), so it cannot push a slider at rest.
@@ -298,6 +297,7 @@ def build(
             "knots": N,
             "dt": h,
             "force_interpolation": "linear" if colloc else "previous",
+            "speed_smoothing": speed_smoothing,
         },
     )
     from problems.pushing.guess import initial_guess
