@@ -25,6 +25,13 @@ try:
 except ImportError as exc:  # pragma: no cover - scipy is a hard dependency
     MISSING["slsqp"] = str(exc)
 
+try:
+    from solvers import sqp as _sqp
+
+    REGISTRY["sqp"] = BackendInfo("sqp", _sqp.solve, "hand-written sparse SQP, OSQP subproblems, l1 merit", True)
+except ImportError as exc:  # pragma: no cover - osqp is a hard dependency
+    MISSING["sqp"] = str(exc)
+
 
 def available() -> list[str]:
     return sorted(REGISTRY)

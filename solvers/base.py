@@ -34,6 +34,7 @@ class SolverResult:
     trace: list[dict[str, float]] = field(default_factory=list)  # per iteration: obj, inf_pr, inf_du
     evaluations: dict[str, int] = field(default_factory=dict)
     message: str = ""
+    timings: dict[str, float] = field(default_factory=dict)  # s, where the backend reports a breakdown
 
     def __post_init__(self) -> None:
         if self.status not in STATUSES:

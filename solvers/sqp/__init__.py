@@ -1,0 +1,49 @@
+"""``sqp``: the hand-written sparse SQP (``solvers.sqp.method``) behind the uniform backend signature.
+
+Options (``DEFAULTS`` in ``solvers.sqp.method``): ``hessian = "exact" | "bfgs"``,
+``qp = "osqp" | "cvxpy"``, tolerances ``tol_pr, tol_du, tol_comp``, limits ``max_iter``,
+``max_wall_time`` (s), line-search and penalty parameters, extra ``osqp`` settings.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from problems.mpcc import NLP
+from solvers.base import SolverResult
+from solvers.sqp.method import DEFAULTS, kkt_residuals, sqp
+
+_STATUS = {"converged": "converged", "max_iter": "max_iter", "timeout": "timeout", "error": "error"}
+
+
+def solve(
+    nlp: NLP,
+    x0: np.ndarray,
+    p: np.ndarray,
+    *,
+    lam_x0: np.ndarray | None = None,
+    lam_g0: np.ndarray | None = None,
+    options: Mapping[str, Any] | None = None,
+) -> SolverResult:
+    opts = {k: v for k, v in dict(options or {}).items() if k != "warm_start_duals"}
+    out = sqp(nlp, x0, p, lam_g0=lam_g0, lam_x0=lam_x0, options=opts)
+    return SolverResult(
+        status=_STATUS[out["status"]],
+        raw_status=out["raw_status"],
+        x=out["x"],
+        objective=float(out["f"]),
+        iterations=out["iterations"],
+        solve_time=out["solve_time"],
+        build_time=out["build_time"],
+        lam_g=out["lam_g"],
+        lam_x=out["lam_x"],
+        trace=out["trace"],
+        evaluations=dict(nlp.functions.counters),
+        timings=out["timings"],
+    )
+
+
+__all__ = ["solve", "sqp", "kkt_residuals", "DEFAULTS"]

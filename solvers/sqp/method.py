@@ -1,0 +1,322 @@
+"""A sparse, globalised SQP method: exact (convexified) or damped-BFGS Hessians, OSQP subproblems,
+an l1 merit function with backtracking and second-order correction, and an elastic QP.
+
+For ``min f(x) s.t. lbg <= g(x) <= ubg, lbx <= x <= ubx`` (CasADi's NLP form) iterate:
+
+1. Hessian model ``B``: ``H = hess_x (f + lam_g' g)`` plus ``tau I`` from an inertia test
+   (``hessian="exact"``), or a damped BFGS matrix (``hessian="bfgs"``).
+2. QP (``solvers.sqp.qp``): the step ``d`` and multipliers ``y`` of the linearised problem;
+   the OSQP tolerance is tightened with the KKT residual, ``eps = clip(0.1 r, eps_min, eps_max)``.
+   If the QP is infeasible, fails, or its multipliers exceed ``elastic_limit``, the elastic
+   QP (l1-relaxed rows, weight rho = nu) is solved instead; it always has a solution.
+3. Penalty ``nu <- max(nu, penalty_margin * |y_g|_inf)`` (only increases, Nocedal & Wright 18.3).
+4. Line search on ``phi(x) = f(x) + nu |viol(g(x))|_1``: accept ``x + alpha d`` when
+   ``phi(x + alpha d) <= phi(x) + armijo alpha D`` with ``D = grad f' d - nu (viol - viol_lin)``
+   (the directional derivative's upper bound; ``viol_lin`` is the elastic slack, 0 otherwise).
+   A rejected full step first tries a second-order correction (the QP re-solved with the
+   rows' curvature at ``x + d``). If alpha falls below ``min_step`` the shift tau is raised
+   (shorter, more conservative steps) at most ``max_line_search_failures`` times; then the
+   run stops with ``raw_status="line search failed"``. No step is taken without the test.
+5. Multipliers ``lam <- lam + alpha (y - lam)``.
+
+Termination (``converged``): primal infeasibility ``<= tol_pr``, stationarity
+``|grad f + J' lam_g + lam_x|_inf <= tol_du * s_d`` and multiplier complementarity
+``<= tol_comp * s_d`` (``s_d`` is Ipopt's multiplier scaling, ``max(100, mean|lam|)/100``).
+Limits: ``max_iter`` and ``max_wall_time``.
+
+Trace per iteration: objective, merit, step length, penalty, tau, primal and dual residuals,
+complementarity, QP status / iterations / elastic flag, and times (s) of function evaluations,
+convexification, QP set-up/update, QP solve, and the rest (Python overhead).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from problems.mpcc import NLP
+from solvers.sqp.hessian import DampedBFGS, InertiaShift
+from solvers.sqp.qp import CvxpyQP, OsqpQP, Pattern, QPResult
+
+DEFAULTS: dict[str, Any] = {
+    "max_iter": 1000,
+    "max_wall_time": 600.0,  # s
+    "tol_pr": 1e-8,
+    "tol_du": 1e-6,
+    "tol_comp": 1e-8,
+    "hessian": "exact",  # or "bfgs"
+    "qp": "osqp",  # or "cvxpy"
+    "armijo": 1e-4,
+    "backtrack": 0.5,
+    "min_step": 1e-8,
+    "second_order_correction": True,
+    "max_line_search_failures": 4,
+    "penalty_init": 1.0,
+    "penalty_margin": 1.5,
+    "penalty_max": 1e12,
+    "elastic_limit": 1e8,
+    "qp_eps_max": 1e-4,
+    "qp_eps_min": 1e-8,
+    "bfgs_max_variables": 1500,
+    "osqp": {},  # extra OSQP settings
+}
+QP_OK = ("solved", "solved_inaccurate")
+
+
+@dataclass
+class KKT:
+    pr: float  # max violation of rows and bounds
+    du: float  # |grad L|_inf
+    comp: float  # max |lam_i| * slack_i (wrong-signed multipliers count in full)
+    scale: float  # s_d
+
+
+def _side_residual(lam: np.ndarray, val: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    up = lam > 0
+    slack_hi = np.where(np.isfinite(hi), hi - val, np.inf)
+    slack_lo = np.where(np.isfinite(lo), val - lo, np.inf)
+    slack = np.where(up, slack_hi, slack_lo)
+    eq = np.isfinite(lo) & np.isfinite(hi) & (lo == hi)
+    finite = np.isfinite(slack)
+    r = np.abs(lam).copy()  # a multiplier on a side without a bound counts in full
+    r[finite] *= np.maximum(slack[finite], 0.0)
+    return np.where(eq, 0.0, r)
+
+
+def kkt_residuals(nlp: NLP, x, grad, g, J, lam_g, lam_x) -> KKT:
+    """The NLP's KKT residuals at (x, lam) from values already evaluated."""
+    pr = max(
+        np.max(np.maximum(nlp.lbx - x, 0), initial=0.0),
+        np.max(np.maximum(x - nlp.ubx, 0), initial=0.0),
+        np.max(np.maximum(nlp.lbg - g, 0), initial=0.0),
+        np.max(np.maximum(g - nlp.ubg, 0), initial=0.0),
+    )
+    r = grad + (J.T @ lam_g if nlp.ng else 0.0) + lam_x
+    comp = max(
+        np.max(_side_residual(lam_g, g, nlp.lbg, nlp.ubg), initial=0.0),
+        np.max(_side_residual(lam_x, x, nlp.lbx, nlp.ubx), initial=0.0),
+    )
+    s_max = 100.0
+    s_d = max(s_max, (np.sum(np.abs(lam_g)) + np.sum(np.abs(lam_x))) / max(nlp.ng + nlp.nx, 1)) / s_max
+    return KKT(float(pr), float(np.max(np.abs(r), initial=0.0)), float(comp), float(s_d))
+
+
+def _l1_violation(nlp: NLP, g: np.ndarray) -> float:
+    return float(np.sum(np.maximum(nlp.lbg - g, 0)) + np.sum(np.maximum(g - nlp.ubg, 0)))
+
+
+class Timer:
+    def __init__(self) -> None:
+        self.t: dict[str, float] = {"eval": 0.0, "convexify": 0.0, "qp_setup": 0.0, "qp_solve": 0.0}
+
+    def add(self, key: str, dt: float) -> None:
+        self.t[key] += dt
+
+
+def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, options=None) -> dict[str, Any]:
+    """Run the method; returns a dict with status, raw_status, x, multipliers, trace and timings."""
+    opts = DEFAULTS | dict(options or {})
+    for key in opts:
+        if key not in DEFAULTS:
+            raise ValueError(f"sqp option {key!r} is unknown; options are {sorted(DEFAULTS)}")
+    if opts["hessian"] not in ("exact", "bfgs"):
+        raise ValueError(f"sqp option hessian: {opts['hessian']!r} is not 'exact' or 'bfgs'")
+    if opts["qp"] not in ("osqp", "cvxpy"):
+        raise ValueError(f"sqp option qp: {opts['qp']!r} is not 'osqp' or 'cvxpy'")
+    t_start = time.perf_counter()
+    deadline = t_start + float(opts["max_wall_time"])
+    F = nlp.functions
+    n, m = nlp.nx, nlp.ng
+    timer = Timer()
+    exact = opts["hessian"] == "exact"
+
+    def timed(key, fn, *a):
+        t0 = time.perf_counter()
+        out = fn(*a)
+        timer.add(key, time.perf_counter() - t0)
+        return out
+
+    # ---------------------------------------------------------------- set-up (patterns, QP object)
+    t0 = time.perf_counter()
+    ckey = ("sqp", opts["hessian"], opts["qp"], repr(sorted(opts["osqp"].items())))
+    if ckey not in nlp.cache:
+        hp = F.hessian(nlp.x0, p, 1.0, np.zeros(m)) if exact else None
+        import scipy.sparse as sp
+
+        jp = F.jacobian(nlp.x0, p) if m else sp.csc_matrix((0, n))
+        if not exact:
+            hp = sp.csc_matrix((n, n))
+        pattern = Pattern(hp, jp, dense_hessian=not exact)
+        qp = OsqpQP(pattern, opts["osqp"]) if opts["qp"] == "osqp" else CvxpyQP(pattern)
+        nlp.cache[ckey] = (pattern, qp)
+    pattern, qp = nlp.cache[ckey]
+    build_time = time.perf_counter() - t0
+
+    x = np.clip(np.asarray(x0, float), nlp.lbx, nlp.ubx)
+    lam_g = np.zeros(m) if lam_g0 is None else np.asarray(lam_g0, float).copy()
+    lam_x = np.zeros(n) if lam_x0 is None else np.asarray(lam_x0, float).copy()
+    f = timed("eval", F.objective, x, p)
+    grad = timed("eval", F.gradient, x, p)
+    g = timed("eval", F.constraints, x, p) if m else np.zeros(0)
+    J = timed("eval", F.jacobian, x, p) if m else None
+    jac_data = J.data if m else np.zeros(0)
+    shift = InertiaShift()
+    bfgs = None if exact else DampedBFGS(n, max_variables=int(opts["bfgs_max_variables"]))
+    nu = float(opts["penalty_init"])
+    tau_floor = 0.0
+    ls_failures = 0
+    warm = None
+    trace: list[dict[str, float]] = []
+    status, raw = "max_iter", "iteration limit"
+    it = 0
+
+    def eval_fg(xt):
+        return timed("eval", F.objective, xt, p), (timed("eval", F.constraints, xt, p) if m else np.zeros(0))
+
+    def solve_qp(p_data, lg, ug, elastic=False, eps=None) -> QPResult:
+        res = qp.solve(
+            p_data, grad, jac_data, lg, ug, nlp.lbx - x, nlp.ubx - x, elastic=elastic, rho=nu, eps=eps, warm=warm
+        )
+        timer.add("qp_setup", res.setup_time)
+        timer.add("qp_solve", res.solve_time)
+        return res
+
+    while True:
+        kkt = kkt_residuals(nlp, x, grad, g, J if m else np.zeros((0, n)), lam_g, lam_x)
+        if trace:
+            trace[-1] |= {"inf_pr": kkt.pr, "inf_du": kkt.du, "comp": kkt.comp}
+        if kkt.pr <= opts["tol_pr"] and kkt.du <= opts["tol_du"] * kkt.scale and kkt.comp <= opts["tol_comp"] * kkt.scale:
+            status, raw = "converged", "KKT tolerances met"
+            break
+        if it >= int(opts["max_iter"]):
+            break
+        if time.perf_counter() > deadline:
+            status, raw = "timeout", "wall-time limit"
+            break
+        it += 1
+        t_it = time.perf_counter()
+        tt0 = dict(timer.t)
+        # ------------------------------------------------------------ Hessian model
+        try:
+            if exact:
+                H = timed("eval", F.hessian, x, p, 1.0, lam_g)
+                tau = timed("convexify", shift.shift, H, tau_floor)
+                p_data = pattern.p_values(H.data, tau)
+            else:
+                tau = 0.0
+                p_data = pattern.p_values(None, 0.0, dense=bfgs.B)
+        except np.linalg.LinAlgError as exc:
+            status, raw = "error", f"convexification failed: {exc}"
+            break
+        # ------------------------------------------------------------ QP subproblem
+        eps = float(np.clip(0.1 * max(kkt.pr, kkt.du), opts["qp_eps_min"], opts["qp_eps_max"]))
+        lg, ug = nlp.lbg - g, nlp.ubg - g
+        res = solve_qp(p_data, lg, ug, eps=eps)
+        elastic = False
+        big = res.status in QP_OK and np.max(np.abs(res.y_g), initial=0.0) > opts["elastic_limit"]
+        first_status = res.status + (" (multipliers too large)" if big else "")
+        if res.status not in QP_OK or big or not np.all(np.isfinite(res.d)):
+            nu = max(nu, 1.0)
+            res = solve_qp(p_data, lg, ug, elastic=True, eps=eps)
+            elastic = True
+        if res.status not in QP_OK + ("max_iter",) or not np.all(np.isfinite(res.d)):
+            status, raw = "error", f"QP subproblem {res.status}" + (" (elastic)" if elastic else "")
+            break
+        d = res.d
+        # ------------------------------------------------------------ penalty and merit
+        if m and not elastic:
+            nu = min(max(nu, opts["penalty_margin"] * float(np.max(np.abs(res.y_g), initial=0.0))), opts["penalty_max"])
+        viol = _l1_violation(nlp, g)
+        phi0 = f + nu * viol
+        D = float(grad @ d) - nu * (viol - res.slack)
+        # ------------------------------------------------------------ line search
+        alpha, accepted, soc_used = 1.0, False, False
+        xt = ft = gt = None
+        while alpha >= opts["min_step"]:
+            xt = np.clip(x + alpha * d, nlp.lbx, nlp.ubx)
+            ft, gt = eval_fg(xt)
+            phit = ft + nu * _l1_violation(nlp, gt) if np.isfinite(ft) and np.all(np.isfinite(gt)) else math.inf
+            if phit <= phi0 + opts["armijo"] * alpha * min(D, 0.0) and (D < 0 or phit < phi0):
+                accepted = True
+                break
+            if alpha == 1.0 and opts["second_order_correction"] and m and np.isfinite(phit):
+                corr = gt - g - (J @ d)  # curvature of the rows along d
+                rs = solve_qp(p_data, lg - corr, ug - corr, elastic=elastic, eps=eps)
+                if rs.status in QP_OK and np.all(np.isfinite(rs.d)):
+                    xs = np.clip(x + rs.d, nlp.lbx, nlp.ubx)
+                    fs, gs = eval_fg(xs)
+                    phis = fs + nu * _l1_violation(nlp, gs) if np.isfinite(fs) else math.inf
+                    if phis <= phi0 + opts["armijo"] * min(D, 0.0) and (D < 0 or phis < phi0):
+                        xt, ft, gt, d, accepted, soc_used = xs, fs, gs, rs.d, True, True
+                        break
+            alpha *= opts["backtrack"]
+        if not accepted:
+            ls_failures += 1
+            trace.append(_row(it, f, phi0, 0.0, nu, tau, res, elastic, False, timer, tt0, t_it) | {"qp_first": first_status})
+            if ls_failures > int(opts["max_line_search_failures"]):
+                status, raw = "error", "line search failed"
+                break
+            tau_floor = max(10 * tau, 1e-4)  # more convexification: shorter, safer steps
+            continue
+        tau_floor = 0.0
+        # ------------------------------------------------------------ accept the step
+        step = alpha if not soc_used else 1.0
+        lam_g = lam_g + step * (res.y_g - lam_g)
+        lam_x = lam_x + step * (res.y_x - lam_x)
+        grad_new = timed("eval", F.gradient, xt, p)
+        J_new = timed("eval", F.jacobian, xt, p) if m else None
+        if bfgs is not None:
+            gl_new = grad_new + (J_new.T @ lam_g if m else 0.0)
+            gl_old = grad + (J.T @ lam_g if m else 0.0)
+            bfgs.update(xt - x, gl_new - gl_old)
+        warm = (d, np.r_[res.y_g, res.y_x])
+        x, f, g, grad = xt, ft, gt, grad_new
+        if m:
+            J, jac_data = J_new, J_new.data
+        trace.append(_row(it, f, phi0, step, nu, tau, res, elastic, soc_used, timer, tt0, t_it) | {"qp_first": first_status})
+    total = time.perf_counter() - t_start
+    timings = dict(timer.t)
+    timings["overhead"] = max(total - build_time - sum(timer.t.values()), 0.0)
+    timings["build"] = build_time
+    timings["total"] = total
+    return {
+        "status": status,
+        "raw_status": raw,
+        "x": x,
+        "f": f,
+        "lam_g": lam_g,
+        "lam_x": lam_x,
+        "iterations": it,
+        "trace": trace,
+        "timings": timings,
+        "build_time": build_time,
+        "solve_time": total - build_time,
+        "kkt": kkt,
+        "penalty": nu,
+    }
+
+
+def _row(it, f, merit, alpha, nu, tau, res: QPResult, elastic, soc, timer: Timer, t_before: dict, t_it: float) -> dict:
+    spent = {k: timer.t[k] - t_before[k] for k in timer.t}
+    wall = time.perf_counter() - t_it
+    return {
+        "iter": it,
+        "obj": f,
+        "merit": merit,
+        "alpha": alpha,
+        "penalty": nu,
+        "tau": tau,
+        "qp_status": res.status,
+        "qp_iter": res.iterations,
+        "elastic": elastic,
+        "soc": soc,
+        "t_eval": spent["eval"],
+        "t_convexify": spent["convexify"],
+        "t_qp_setup": spent["qp_setup"],
+        "t_qp_solve": spent["qp_solve"],
+        "t_overhead": max(wall - sum(spent.values()), 0.0),
+    }

@@ -1,0 +1,292 @@
+"""The SQP's quadratic subproblem, set up once with fixed sparsity and updated in place.
+
+At an iterate x with Hessian model B (positive definite), gradient q = grad f(x) and
+Jacobian J = dg/dx, the step d solves::
+
+    min_d  1/2 d'B d + q'd   s.t.   lbg - g(x) <= J d <= ubg - g(x),   lbx - x <= d <= ubx - x
+
+posed for OSQP as ``l <= A d <= u`` with ``A = [J; I]`` and ``P = triu(B)``. Its multipliers
+``y = [y_g; y_x]`` follow OSQP's (and CasADi's) sign convention, ``B d + q + A'y = 0``: positive
+on an active upper side, negative on an active lower side.
+
+The elastic variant (``elastic=True``) adds slacks ``s+, s- >= 0`` to every constraint row,
+``lbg - g <= J d + s+ - s- <= ubg - g``, and ``rho * sum(s+ + s-)`` to the objective: it is
+feasible whatever the linearisation, and its multipliers are bounded by rho.
+
+``OsqpQP`` keeps one OSQP instance per variant, set up on first use with the full sparsity
+pattern (explicit zeros kept), then ``update(Px, Ax, q, l, u)`` and ``warm_start``. ``CvxpyQP``
+builds the same QP in cvxpy (Clarabel) from scratch each time: the reference path.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+OSQP_INFTY = 1e30
+
+
+@dataclass
+class QPResult:
+    status: str  # "solved" | "solved_inaccurate" | "max_iter" | "primal_infeasible" | "dual_infeasible" | "error"
+    d: np.ndarray
+    y_g: np.ndarray
+    y_x: np.ndarray
+    slack: float  # elastic: sum(s+ + s-); else 0
+    iterations: int
+    setup_time: float  # s: pattern mapping, setup or update, warm start
+    solve_time: float  # s: inside the QP solver
+
+
+def _ordered(rows: np.ndarray, cols: np.ndarray, shape: tuple[int, int]) -> tuple[sp.csc_matrix, np.ndarray]:
+    """CSC matrix with the given (unique) entries and ``order`` such that ``data = values[order]``."""
+    marks = np.arange(1, rows.size + 1, dtype=float)
+    m = sp.csc_matrix((marks, (rows, cols)), shape=shape)
+    m.sort_indices()
+    order = m.data.astype(np.int64) - 1
+    return m, order
+
+
+class Pattern:
+    """Index maps from CasADi's fixed patterns to OSQP's P = triu(B + tau I) and A = [J; I] (+ slacks)."""
+
+    def __init__(self, hess: sp.csc_matrix, jac: sp.csc_matrix, dense_hessian: bool = False) -> None:
+        n, m = hess.shape[0], jac.shape[0]
+        self.n, self.m = n, m
+        # P: upper triangle of the Hessian pattern (or all of it for a dense BFGS model), plus the diagonal
+        if dense_hessian:
+            r, c = np.triu_indices(n)
+            self.p_src = np.full(r.size, -1)  # values come from a dense matrix
+            self.dense_index = (r, c)
+        else:
+            h = hess.tocoo()  # csc -> coo keeps the nonzero order, so src indexes hess.data
+            keep = h.row <= h.col
+            r, c, src = h.row[keep], h.col[keep], np.flatnonzero(keep)
+            diag_missing = np.setdiff1d(np.arange(n), r[r == c])
+            r = np.r_[r, diag_missing]
+            c = np.r_[c, diag_missing]
+            src = np.r_[src, np.full(diag_missing.size, -1)]
+            self.p_src = src
+            self.dense_index = None
+        self.P0, order = _ordered(np.asarray(r), np.asarray(c), (n, n))
+        self.p_order = order
+        self.p_rows, self.p_cols = np.asarray(r)[order], np.asarray(c)[order]
+        self.p_diag = self.p_rows == self.p_cols
+        if not dense_hessian:
+            self.p_src = self.p_src[order]
+        # A = [J; I]
+        j = jac.tocoo()
+        ar = np.r_[j.row, m + np.arange(n)]
+        ac = np.r_[j.col, np.arange(n)]
+        self.A0, self.a_order = _ordered(ar, ac, (m + n, n))
+        self.j_nnz = jac.nnz
+
+    def p_values(self, hess_data: np.ndarray | None, tau: float, dense: np.ndarray | None = None) -> np.ndarray:
+        if dense is not None:
+            r, c = self.dense_index
+            vals = dense[r, c][self.p_order]
+        else:
+            vals = np.where(self.p_src >= 0, hess_data[np.maximum(self.p_src, 0)], 0.0)
+        return vals + tau * self.p_diag
+
+    def a_values(self, jac_data: np.ndarray) -> np.ndarray:
+        return np.r_[jac_data, np.ones(self.n)][self.a_order]
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Silence C-level writes to stdout (file descriptor 1) for the duration."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+
+
+def _bounds(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return np.where(np.isfinite(lo), lo, -OSQP_INFTY), np.where(np.isfinite(hi), hi, OSQP_INFTY)
+
+
+_OSQP_STATUS = {
+    "solved": "solved",
+    "solved inaccurate": "solved_inaccurate",
+    "maximum iterations reached": "max_iter",
+    "primal infeasible": "primal_infeasible",
+    "primal infeasible inaccurate": "primal_infeasible",
+    "dual infeasible": "dual_infeasible",
+    "dual infeasible inaccurate": "dual_infeasible",
+    "run time limit reached": "max_iter",
+    "problem non convex": "dual_infeasible",
+}
+
+
+class OsqpQP:
+    """The subproblem through OSQP 1.x: set up once per variant, then updated in place."""
+
+    def __init__(self, pattern: Pattern, settings: dict | None = None) -> None:
+        self.pat = pattern
+        self.settings = {
+            "verbose": False,
+            "polishing": True,
+            "eps_abs": 1e-6,
+            "eps_rel": 1e-6,
+            "max_iter": 20000,
+            "adaptive_rho": True,
+        } | dict(settings or {})
+        self._prob: dict[bool, object] = {}
+        self._warm: dict[bool, tuple[np.ndarray, np.ndarray]] = {}
+        self.eps = self.settings["eps_abs"]
+
+    def _elastic_matrices(self, P: sp.csc_matrix, A: sp.csc_matrix) -> tuple[sp.csc_matrix, sp.csc_matrix]:
+        """P_e = diag(P, 0), A_e = [[J, I, -I], [I, 0, 0], [0, I, 0], [0, 0, I]], built column by column."""
+        n, m = self.pat.n, self.pat.m
+        Pe = sp.csc_matrix((P.data, P.indices, np.r_[P.indptr, np.full(2 * m, P.indptr[-1])]), shape=(n + 2 * m,) * 2)
+        rows, vals = [A.indices], [A.data]
+        for k in range(2 * m):  # slack column k: +-1 in constraint row k mod m, 1 in its own bound row
+            rows.append(np.array([k % m, m + n + k]))
+            vals.append(np.array([1.0 if k < m else -1.0, 1.0]))
+        indptr = np.r_[A.indptr, A.indptr[-1] + 2 * np.arange(1, 2 * m + 1)]
+        Ae = sp.csc_matrix((np.concatenate(vals), np.concatenate(rows), indptr), shape=(m + n + 2 * m, n + 2 * m))
+        return Pe, Ae
+
+    def solve(
+        self,
+        p_data: np.ndarray,
+        q: np.ndarray,
+        jac_data: np.ndarray,
+        lg: np.ndarray,
+        ug: np.ndarray,
+        lx: np.ndarray,
+        ux: np.ndarray,
+        *,
+        elastic: bool = False,
+        rho: float = 0.0,
+        eps: float | None = None,
+        warm: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> QPResult:
+        import osqp
+
+        t0 = time.perf_counter()
+        pat, n, m = self.pat, self.pat.n, self.pat.m
+        a_data = pat.a_values(jac_data)
+        lo, hi = _bounds(np.r_[lg, lx], np.r_[ug, ux])
+        if elastic:
+            q_full = np.r_[q, np.full(2 * m, rho)]
+            lo, hi = np.r_[lo, np.zeros(2 * m)], np.r_[hi, np.full(2 * m, OSQP_INFTY)]
+        else:
+            q_full = q
+        prob = self._prob.get(elastic)
+        if prob is None:
+            P = pat.P0.copy()
+            P.data = p_data
+            A = pat.A0.copy()
+            A.data = a_data
+            if elastic:
+                P, A = self._elastic_matrices(P, A)
+                # CSC column order: the base P and A entries come first, in the same order, then
+                # the slack columns (constant +-1 entries): updates only rewrite the base part
+                assert np.array_equal(P.data, p_data) and np.array_equal(A.data[: a_data.size], a_data)
+                self._slack_fill = A.data[a_data.size :].copy()
+            prob = osqp.OSQP()
+            prob.setup(P, q_full, A, lo, hi, **self.settings)
+            self._prob[elastic] = prob
+        else:
+            Ax = np.r_[a_data, self._slack_fill] if elastic else a_data
+            prob.update(q=q_full, l=lo, u=hi, Px=p_data, Ax=Ax)
+        if eps is not None and eps != self.eps:
+            prob.update_settings(eps_abs=eps, eps_rel=eps)
+            self.eps = eps
+        if warm is not None:
+            wx, wy = warm
+            if elastic:
+                wx = np.r_[wx, np.zeros(2 * m)]
+                wy = np.r_[wy, np.zeros(2 * m)]
+            prob.warm_start(x=wx, y=wy)
+        t1 = time.perf_counter()
+        with _quiet_stdout():  # OSQP's polish prints "Polishing not needed" even with verbose off
+            res = prob.solve()
+        t2 = time.perf_counter()
+        status = _OSQP_STATUS.get(res.info.status, "error")
+        x = np.asarray(res.x, float) if res.x is not None else np.full(n, np.nan)
+        y = np.asarray(res.y, float) if res.y is not None else np.full(m + n, np.nan)
+        slack = float(np.sum(x[n:])) if elastic else 0.0
+        return QPResult(status, x[:n], y[:m], y[m : m + n], slack, int(res.info.iter), t1 - t0, t2 - t1)
+
+class CvxpyQP:
+    """The same subproblem built in cvxpy and solved by Clarabel: slow, but assembled independently."""
+
+    def __init__(self, pattern: Pattern, solver: str = "CLARABEL") -> None:
+        self.pat = pattern
+        self.solver = solver
+
+    def solve(self, p_data, q, jac_data, lg, ug, lx, ux, *, elastic=False, rho=0.0, eps=None, warm=None) -> QPResult:
+        import cvxpy as cp
+
+        t0 = time.perf_counter()
+        pat, n, m = self.pat, self.pat.n, self.pat.m
+        # B from the upper triangle held in P's pattern
+        U = sp.csc_matrix((p_data, (pat.p_rows, pat.p_cols)), shape=(n, n))
+        B = U + sp.triu(U, 1).T
+        J = sp.csc_matrix(
+            (np.r_[jac_data, np.ones(n)][pat.a_order], pat.A0.indices, pat.A0.indptr), shape=pat.A0.shape
+        )[:m]
+        d = cp.Variable(n)
+        obj = 0.5 * cp.quad_form(d, cp.psd_wrap(B)) + q @ d
+        cons = []
+        rows_g = J @ d
+        s_p = s_m = None
+        if elastic:
+            s_p, s_m = cp.Variable(m, nonneg=True), cp.Variable(m, nonneg=True)
+            rows_g = rows_g + s_p - s_m
+            obj = obj + rho * cp.sum(s_p + s_m)
+        eq = np.isfinite(lg) & np.isfinite(ug) & (lg == ug)
+        lo = np.isfinite(lg) & ~eq
+        hi = np.isfinite(ug) & ~eq
+        c_eq = rows_g[np.flatnonzero(eq)] == lg[eq] if eq.any() else None
+        c_lo = rows_g[np.flatnonzero(lo)] >= lg[lo] if lo.any() else None
+        c_hi = rows_g[np.flatnonzero(hi)] <= ug[hi] if hi.any() else None
+        fx_lo, fx_hi = np.isfinite(lx), np.isfinite(ux)
+        b_lo = d[np.flatnonzero(fx_lo)] >= lx[fx_lo] if fx_lo.any() else None
+        b_hi = d[np.flatnonzero(fx_hi)] <= ux[fx_hi] if fx_hi.any() else None
+        cons = [c for c in (c_eq, c_lo, c_hi, b_lo, b_hi) if c is not None]
+        prob = cp.Problem(cp.Minimize(obj), cons)
+        t1 = time.perf_counter()
+        try:
+            prob.solve(solver=self.solver)
+        except cp.error.SolverError:
+            return QPResult("error", np.full(n, np.nan), np.full(m, np.nan), np.full(n, np.nan), 0.0, 0, t1 - t0, 0.0)
+        t2 = time.perf_counter()
+        status = {
+            "optimal": "solved",
+            "optimal_inaccurate": "solved_inaccurate",
+            "infeasible": "primal_infeasible",
+            "unbounded": "dual_infeasible",
+        }.get(prob.status, "error")
+        if status not in ("solved", "solved_inaccurate"):
+            return QPResult(status, np.full(n, np.nan), np.full(m, np.nan), np.full(n, np.nan), 0.0, 0, t1 - t0, t2 - t1)
+        y_g, y_x = np.zeros(m), np.zeros(n)
+        # OSQP's convention: B d + q + A'y = 0 -> y = +dual on upper sides, -dual on lower sides
+        if c_eq is not None:
+            y_g[eq] = np.asarray(c_eq.dual_value).ravel()
+        if c_lo is not None:
+            y_g[lo] -= np.asarray(c_lo.dual_value).ravel()
+        if c_hi is not None:
+            y_g[hi] += np.asarray(c_hi.dual_value).ravel()
+        if b_lo is not None:
+            y_x[fx_lo] -= np.asarray(b_lo.dual_value).ravel()
+        if b_hi is not None:
+            y_x[fx_hi] += np.asarray(b_hi.dual_value).ravel()
+        slack = float(np.sum(s_p.value + s_m.value)) if elastic else 0.0
+        iters = int(prob.solver_stats.num_iters or 0)
+        return QPResult(status, np.asarray(d.value).ravel(), y_g, y_x, slack, iters, t1 - t0, t2 - t1)
