@@ -32,6 +32,16 @@ try:
 except ImportError as exc:  # pragma: no cover - osqp is a hard dependency
     MISSING["sqp"] = str(exc)
 
+try:
+    from solvers import casadi_sqp as _casadi_sqp
+
+    REGISTRY["casadi-sqp"] = BackendInfo("casadi-sqp", _casadi_sqp.solve_osqp, "CasADi sqpmethod + OSQP", True)
+    REGISTRY["casadi-sqp-qrqp"] = BackendInfo(
+        "casadi-sqp-qrqp", _casadi_sqp.solve_qrqp, "CasADi sqpmethod + qrqp (active set)", True
+    )
+except ImportError as exc:  # pragma: no cover
+    MISSING["casadi-sqp"] = MISSING["casadi-sqp-qrqp"] = str(exc)
+
 
 def available() -> list[str]:
     return sorted(REGISTRY)

@@ -22,6 +22,7 @@ import pandas as pd
 from study.parallel import pool
 
 RUN_TIME_LIMIT = 60.0  # s per (problem, backend, scheme)
+DEFAULT_BACKENDS = ("ipopt", "slsqp")  # backends compared by default (others with --backend)
 CLASSES = ("solved", "feasible", "failed")
 
 
@@ -68,7 +69,7 @@ def tasks(
     from solvers import available
     from study.relaxation import SCHEMES
 
-    backends = backends or [b for b in ("ipopt", "slsqp", "sqp", "casadi-sqp", "snopt") if b in available()]
+    backends = backends or [b for b in DEFAULT_BACKENDS if b in available()]
     out = []
     for b in backends:
         for s in schemes or SCHEMES:

@@ -18,6 +18,7 @@ import pandas as pd
 from study.parallel import pool
 
 RUN_TIME_LIMIT = 60.0  # s per run
+DEFAULT_BACKENDS = ("ipopt", "slsqp")  # backends compared by default (others with --backend)
 
 
 def _one(task: dict) -> dict:
@@ -57,7 +58,7 @@ def tasks(backends: list[str] | None = None, scenario: str = "seed") -> list[dic
     from solvers import available
     from study.relaxation import SCHEMES
 
-    backends = backends or [b for b in ("ipopt", "slsqp", "sqp", "casadi-sqp", "snopt") if b in available()]
+    backends = backends or [b for b in DEFAULT_BACKENDS if b in available()]
     return [
         {"scenario": scenario, "transcription": "euler", "friction": "seed", "backend": b, "scheme": s}
         for b in backends

@@ -89,3 +89,212 @@ class DampedBFGS:
         theta = 1.0 if sy >= 0.2 * sBs else 0.8 * sBs / (sBs - sy)
         r = theta * y + (1 - theta) * Bs
         self.B += np.outer(r, r) / float(s @ r) - np.outer(Bs, Bs) / sBs
+
+
+class ConvexifiedHessian:
+    """The exact Lagrangian Hessian made positive definite block by block, with a fixed pattern.
+
+    The Hessian's sparsity graph splits into connected components (for Euler transcription
+    of the pushing task: one per knot, <= 42 variables). A component of at most
+    ``block_max`` variables is convexified exactly by eigenvalue modification,
+    ``V diag(max(|w|, floor)) V'`` (batched ``eigh`` over all such blocks, padded to one size);
+    a larger component (collocation couples a whole trajectory) gets the inertia-tested
+    diagonal shift ``tau I`` of :class:`InertiaShift` on its own diagonal. The P pattern is
+    the union of the dense upper triangles of the small blocks, the large components'
+    Hessian pattern and the diagonal, computed once.
+    """
+
+    def __init__(self, H: sp.csc_matrix, block_max: int = 64, floor: float = 1e-8) -> None:
+        from scipy.sparse.csgraph import connected_components
+
+        n = H.shape[0]
+        self.n, self.floor = n, floor
+        h = H.tocoo()  # same nonzero order as H.data
+        graph = sp.csc_matrix((np.ones(h.nnz), (h.row, h.col)), shape=(n, n))
+        ncomp, label = connected_components(graph, directed=False)
+        sizes = np.bincount(label, minlength=ncomp)
+        small = sizes[label] <= block_max
+        # ---- small blocks: batched dense eigen-decomposition
+        comp_ids = np.unique(label[small])
+        self.s = int(sizes[comp_ids].max()) if comp_ids.size else 0
+        block_of = -np.ones(ncomp, dtype=np.int64)
+        block_of[comp_ids] = np.arange(comp_ids.size)
+        local = np.zeros(n, dtype=np.int64)
+        members = [np.flatnonzero(label == c) for c in comp_ids] if comp_ids.size < 5000 else None
+        if members is None:  # many components: group by label with a sort
+            order = np.argsort(label[small], kind="stable")
+            idx_small = np.flatnonzero(small)[order]
+            splits = np.flatnonzero(np.diff(label[idx_small])) + 1
+            members = np.split(idx_small, splits)
+        for mem in members:
+            local[mem] = np.arange(mem.size)
+        nb, s = len(members), self.s
+        self.template = np.zeros((nb, s, s))
+        for b, mem in enumerate(members):  # padding: identity outside the block's own size
+            pad = np.arange(mem.size, s)
+            self.template[b, pad, pad] = 1.0
+        ks = np.flatnonzero(small[h.row])
+        self.small_k = ks
+        self.small_flat = block_of[label[h.row[ks]]] * s * s + local[h.row[ks]] * s + local[h.col[ks]]
+        rows, cols, self.entry_flat = [], [], []
+        for b, mem in enumerate(members):
+            i, j = np.triu_indices(mem.size)
+            rows.append(mem[i])
+            cols.append(mem[j])
+            self.entry_flat.append(b * s * s + i * s + j)
+        n_small_entries = int(sum(r.size for r in rows))
+        self.entry_flat = np.concatenate(self.entry_flat) if rows else np.zeros(0, dtype=np.int64)
+        # ---- large components: Hessian pattern + diagonal, inertia-tested shift
+        big = ~small
+        self.big_index = np.flatnonzero(big)
+        kb = np.flatnonzero(big[h.row] & (h.row <= h.col))
+        diag_present = np.zeros(n, bool)
+        diag_present[h.row[kb][h.row[kb] == h.col[kb]]] = True
+        extra_diag = np.flatnonzero(big & ~diag_present)
+        rows += [h.row[kb], extra_diag]
+        cols += [h.col[kb], extra_diag]
+        self.big_k = kb
+        self.rows = np.concatenate(rows) if rows else np.zeros(0, dtype=np.int64)
+        self.cols = np.concatenate(cols) if cols else np.zeros(0, dtype=np.int64)
+        nbig_entries = kb.size + extra_diag.size
+        self.big_diag_mask = np.r_[
+            np.zeros(n_small_entries, bool), h.row[kb] == h.col[kb], np.ones(extra_diag.size, bool)
+        ]
+        self.n_small_entries, self.n_big_entries = n_small_entries, nbig_entries
+        # the large part's full symmetric pattern, in local numbering, for the inertia test
+        loc = -np.ones(n, dtype=np.int64)
+        loc[self.big_index] = np.arange(self.big_index.size)
+        kfull = np.flatnonzero(big[h.row])
+        self.big_full_k = kfull
+        self.big_full_rc = (loc[h.row[kfull]], loc[h.col[kfull]])
+        self.shift = InertiaShift()
+        self.tau = 0.0
+        self.blocks, self.block_size = nb, s
+
+    def values(self, H_data: np.ndarray, tau_floor: float = 0.0) -> np.ndarray:
+        """P entries (in ``rows, cols`` order) of the convexified Hessian; sets ``self.tau``."""
+        out = np.empty(self.rows.size)
+        if self.blocks:
+            D = self.template.copy()
+            D.reshape(-1)[self.small_flat] = H_data[self.small_k]
+            w, V = np.linalg.eigh(D)
+            w = np.maximum(np.abs(w), self.floor) + tau_floor
+            B = np.einsum("bij,bj,bkj->bik", V, w, V, optimize=True)
+            out[: self.n_small_entries] = B.reshape(-1)[self.entry_flat]
+        self.tau = 0.0
+        if self.big_index.size:
+            nbg = self.big_index.size
+            Hb = sp.csc_matrix((H_data[self.big_full_k], self.big_full_rc), shape=(nbg, nbg))
+            self.tau = self.shift.shift(Hb, tau_floor)
+            vals = np.r_[H_data[self.big_k], np.zeros(self.n_big_entries - self.big_k.size)]
+            out[self.n_small_entries :] = vals
+            out[self.big_diag_mask[self.n_small_entries :].nonzero()[0] + self.n_small_entries] += self.tau
+        return out
+
+
+class AugmentedHessian:
+    """``B = H + rho J_A' J_A + tau I``: convex without changing the step on the active rows.
+
+    For the rows ``A`` that hold as equalities in the QP (equality rows, and the inequality
+    rows predicted active by the last QP), ``d' J_A' J_A d = |J_A d|^2`` is the same for every
+    step satisfying them, so adding it to the QP objective leaves the QP solution unchanged
+    while adding curvature normal to those rows: only the Hessian reduced to their null
+    space must be positive definite (what an inertia test on the KKT matrix checks). rho is
+    the smallest value on the grid ``0, rho0 * 100^k`` whose B passes the positive-definite
+    test; if none does up to ``rho_max``, the diagonal shift of :class:`InertiaShift` is added.
+    The pattern is the union of H's, J'J's (all rows) and the diagonal, computed once, and
+    the values are assembled by vectorised scatter-adds.
+    """
+
+    def __init__(self, H: sp.csc_matrix, J: sp.csc_matrix, rho0: float = 1e-2, rho_max: float = 1e8) -> None:
+        n = H.shape[0]
+        self.n, self.rho0, self.rho_max = n, rho0, rho_max
+        h = H.tocoo()
+        keep = h.row <= h.col
+        self.h_k = np.flatnonzero(keep)
+        hr, hc = h.row[keep], h.col[keep]
+        Jr = J.tocsr()
+        Jr.sort_indices()
+        jc = J.tocoo()
+        # J data positions in CSC order for each CSR entry
+        csc_pos = sp.csc_matrix((np.arange(J.nnz, dtype=float) + 1, J.indices, J.indptr), shape=J.shape).tocsr()
+        csc_pos.sort_indices()
+        pos = csc_pos.data.astype(np.int64) - 1
+        rows_of = np.repeat(np.arange(J.shape[0]), np.diff(Jr.indptr))
+        pr, pc, pk1, pk2, prow = [], [], [], [], []
+        for i in range(J.shape[0]):
+            a, b = Jr.indptr[i], Jr.indptr[i + 1]
+            cols = Jr.indices[a:b]
+            ks = pos[a:b]
+            ii, jj = np.triu_indices(cols.size)
+            c1, c2 = cols[ii], cols[jj]
+            swap = c1 > c2
+            r_, c_ = np.where(swap, c2, c1), np.where(swap, c1, c2)
+            pr.append(r_)
+            pc.append(c_)
+            pk1.append(ks[ii])
+            pk2.append(ks[jj])
+            prow.append(np.full(ii.size, i))
+        del rows_of, jc
+        pr = np.concatenate(pr) if pr else np.zeros(0, np.int64)
+        pc = np.concatenate(pc) if pc else np.zeros(0, np.int64)
+        self.jj_k1 = np.concatenate(pk1) if pk1 else np.zeros(0, np.int64)
+        self.jj_k2 = np.concatenate(pk2) if pk2 else np.zeros(0, np.int64)
+        self.jj_row = np.concatenate(prow) if prow else np.zeros(0, np.int64)
+        self.jj_offdiag = pr != pc  # an off-diagonal pair (j1 < j2) appears once in J'J's upper triangle
+        # union pattern
+        d = np.arange(n)
+        allr, allc = np.r_[hr, pr, d], np.r_[hc, pc, d]
+        key = allr.astype(np.int64) * n + allc
+        uniq, inv = np.unique(key, return_inverse=True)
+        self.rows, self.cols = (uniq // n).astype(np.int64), (uniq % n).astype(np.int64)
+        self.h_idx = inv[: hr.size]
+        self.jj_idx = inv[hr.size : hr.size + pr.size]
+        self.diag_idx = inv[hr.size + pr.size :]
+        self.full_rows = np.r_[self.rows, self.cols[self.rows != self.cols]]
+        self.full_cols = np.r_[self.cols, self.rows[self.rows != self.cols]]
+        self.offdiag = self.rows != self.cols
+        self.shift = InertiaShift()
+        self.rho, self.tau, self.last_rho = 0.0, 0.0, 0.0
+
+    def true_multipliers(self, y_g: np.ndarray, y_x: np.ndarray, Jd: np.ndarray, d: np.ndarray):
+        """The QP with ``rho |J_A d|^2`` has ``(B + rho J_A'J_A) d + q + A'y = 0``: the multipliers of
+        the unaugmented QP are ``y_g + rho w J d`` and ``y_x + rho a d`` (w, a: the active masks)."""
+        return y_g + self.rho * self._w * Jd, y_x + self.rho * self._ax * d
+
+    def _assemble(self, H_data, J_data, weight, rho, tau) -> np.ndarray:
+        out = np.zeros(self.rows.size)
+        np.add.at(out, self.h_idx, H_data[self.h_k])
+        if rho:
+            # (J'WJ)_{j1 j2} = sum_i w_i J_{i j1} J_{i j2}; a diagonal pair (j1 = j2) counts once, as does an off-diagonal one
+            prod = weight[self.jj_row] * J_data[self.jj_k1] * J_data[self.jj_k2]
+            out += rho * np.bincount(self.jj_idx, weights=prod, minlength=self.rows.size)
+        out[self.diag_idx] += tau + rho * getattr(self, "_ax", 0.0)
+        return out
+
+    def _matrix(self, vals: np.ndarray) -> sp.csc_matrix:
+        return sp.csc_matrix((np.r_[vals, vals[self.offdiag]], (self.full_rows, self.full_cols)), shape=(self.n,) * 2)
+
+    def values(self, H_data, J_data, active: np.ndarray, active_x: np.ndarray, tau_floor: float = 0.0) -> np.ndarray:
+        """P entries for rows ``active`` (bool, per row) and active variable bounds ``active_x``."""
+        weight = active.astype(float)
+        self._w = weight
+        self._ax = active_x.astype(float)
+        grid = [0.0] if self.last_rho == 0 else []
+        rho = max(self.last_rho / 100, self.rho0) if self.last_rho else self.rho0
+        while rho <= self.rho_max:
+            grid.append(rho)
+            rho *= 100.0
+        self.shift.tests = 0
+        for rho in grid:
+            vals = self._assemble(H_data, J_data, weight, rho, tau_floor)
+            self.shift.tests += 1
+            if positive_definite(self._matrix(vals)):
+                self.rho, self.tau, self.last_rho = rho, tau_floor, rho
+                return vals
+        rho = grid[-1]
+        base = self._assemble(H_data, J_data, weight, rho, 0.0)
+        tau = self.shift.shift(self._matrix(base), max(tau_floor, 0.0))
+        self.rho, self.tau, self.last_rho = rho, tau, rho
+        base[self.diag_idx] += tau
+        return base

@@ -39,8 +39,8 @@ from typing import Any
 import numpy as np
 
 from problems.mpcc import NLP
-from solvers.sqp.hessian import DampedBFGS, InertiaShift
-from solvers.sqp.qp import CvxpyQP, OsqpQP, Pattern, QPResult
+from solvers.sqp.hessian import AugmentedHessian, ConvexifiedHessian, DampedBFGS
+from solvers.sqp.qp import ClarabelQP, CvxpyQP, OsqpQP, Pattern, QPResult
 
 DEFAULTS: dict[str, Any] = {
     "max_iter": 1000,
@@ -53,6 +53,8 @@ DEFAULTS: dict[str, Any] = {
     "armijo": 1e-4,
     "backtrack": 0.5,
     "min_step": 1e-8,
+    "trust_radius": np.inf,  # initial l_inf bound on the step (inf: line search only)
+    "trust_radius_min": 1e-6,
     "second_order_correction": True,
     "max_line_search_failures": 4,
     "penalty_init": 1.0,
@@ -62,6 +64,12 @@ DEFAULTS: dict[str, Any] = {
     "qp_eps_max": 1e-4,
     "qp_eps_min": 1e-8,
     "bfgs_max_variables": 1500,
+    "convexify": "augmented",  # "augmented" (H + rho J_A'J_A + tau I) or "blocks" (eigenvalues per block)
+    "block_max": 64,
+    "hessian_floor": 1e-8,  # smallest eigenvalue of a convexified block
+    "prox_init": 1e-2,  # proximal term mu I added to B: divided by 10 after a full step, x10 after a short one
+    "prox_min": 1e-8,
+    "prox_max": 1e6,  # Hessian components up to this size are convexified by eigenvalue modification
     "osqp": {},  # extra OSQP settings
 }
 QP_OK = ("solved", "solved_inaccurate")
@@ -125,8 +133,8 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
             raise ValueError(f"sqp option {key!r} is unknown; options are {sorted(DEFAULTS)}")
     if opts["hessian"] not in ("exact", "bfgs"):
         raise ValueError(f"sqp option hessian: {opts['hessian']!r} is not 'exact' or 'bfgs'")
-    if opts["qp"] not in ("osqp", "cvxpy"):
-        raise ValueError(f"sqp option qp: {opts['qp']!r} is not 'osqp' or 'cvxpy'")
+    if opts["qp"] not in ("osqp", "clarabel", "cvxpy"):
+        raise ValueError(f"sqp option qp: {opts['qp']!r} is not 'osqp', 'clarabel' or 'cvxpy'")
     t_start = time.perf_counter()
     deadline = t_start + float(opts["max_wall_time"])
     F = nlp.functions
@@ -142,18 +150,32 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
 
     # ---------------------------------------------------------------- set-up (patterns, QP object)
     t0 = time.perf_counter()
-    ckey = ("sqp", opts["hessian"], opts["qp"], repr(sorted(opts["osqp"].items())))
+    ckey = ("sqp", opts["hessian"], opts["convexify"], opts["qp"], repr(sorted(opts["osqp"].items())))
     if ckey not in nlp.cache:
-        hp = F.hessian(nlp.x0, p, 1.0, np.zeros(m)) if exact else None
         import scipy.sparse as sp
 
         jp = F.jacobian(nlp.x0, p) if m else sp.csc_matrix((0, n))
-        if not exact:
-            hp = sp.csc_matrix((n, n))
-        pattern = Pattern(hp, jp, dense_hessian=not exact)
-        qp = OsqpQP(pattern, opts["osqp"]) if opts["qp"] == "osqp" else CvxpyQP(pattern)
-        nlp.cache[ckey] = (pattern, qp)
-    pattern, qp = nlp.cache[ckey]
+        if exact and opts["convexify"] == "blocks":
+            model = ConvexifiedHessian(
+                F.hessian(nlp.x0, p, 1.0, np.zeros(m)),
+                block_max=int(opts["block_max"]),
+                floor=float(opts["hessian_floor"]),
+            )
+            rows, cols = model.rows, model.cols
+        elif exact:
+            model = AugmentedHessian(F.hessian(nlp.x0, p, 1.0, np.zeros(m)), jp)
+            rows, cols = model.rows, model.cols
+        else:
+            model = None
+            rows, cols = np.triu_indices(n)
+        pattern = Pattern(rows, cols, jp)
+        qp = {
+            "osqp": lambda: OsqpQP(pattern, opts["osqp"]),
+            "cvxpy": lambda: CvxpyQP(pattern),
+            "clarabel": lambda: ClarabelQP(pattern),
+        }[opts["qp"]]()
+        nlp.cache[ckey] = (pattern, qp, model)
+    pattern, qp, model = nlp.cache[ckey]
     build_time = time.perf_counter() - t0
 
     x = np.clip(np.asarray(x0, float), nlp.lbx, nlp.ubx)
@@ -164,10 +186,10 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
     g = timed("eval", F.constraints, x, p) if m else np.zeros(0)
     J = timed("eval", F.jacobian, x, p) if m else None
     jac_data = J.data if m else np.zeros(0)
-    shift = InertiaShift()
     bfgs = None if exact else DampedBFGS(n, max_variables=int(opts["bfgs_max_variables"]))
     nu = float(opts["penalty_init"])
-    tau_floor = 0.0
+    radius = float(opts["trust_radius"])
+    prox = float(opts["prox_init"])  # proximal term mu I (Levenberg-Marquardt): adapted by the line search
     ls_failures = 0
     warm = None
     trace: list[dict[str, float]] = []
@@ -179,17 +201,33 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
 
     def solve_qp(p_data, lg, ug, elastic=False, eps=None) -> QPResult:
         res = qp.solve(
-            p_data, grad, jac_data, lg, ug, nlp.lbx - x, nlp.ubx - x, elastic=elastic, rho=nu, eps=eps, warm=warm
+            p_data,
+            grad,
+            jac_data,
+            lg,
+            ug,
+            np.maximum(nlp.lbx - x, -radius),
+            np.minimum(nlp.ubx - x, radius),
+            elastic=elastic,
+            rho=nu,
+            eps=eps,
+            warm=warm,
         )
         timer.add("qp_setup", res.setup_time)
         timer.add("qp_solve", res.solve_time)
+        if isinstance(model, AugmentedHessian) and np.all(np.isfinite(res.d)):
+            res.y_g, res.y_x = model.true_multipliers(res.y_g, res.y_x, J @ res.d if m else np.zeros(0), res.d)
         return res
 
     while True:
         kkt = kkt_residuals(nlp, x, grad, g, J if m else np.zeros((0, n)), lam_g, lam_x)
         if trace:
             trace[-1] |= {"inf_pr": kkt.pr, "inf_du": kkt.du, "comp": kkt.comp}
-        if kkt.pr <= opts["tol_pr"] and kkt.du <= opts["tol_du"] * kkt.scale and kkt.comp <= opts["tol_comp"] * kkt.scale:
+        if (
+            kkt.pr <= opts["tol_pr"]
+            and kkt.du <= opts["tol_du"] * kkt.scale
+            and kkt.comp <= opts["tol_comp"] * kkt.scale
+        ):
             status, raw = "converged", "KKT tolerances met"
             break
         if it >= int(opts["max_iter"]):
@@ -202,13 +240,20 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         tt0 = dict(timer.t)
         # ------------------------------------------------------------ Hessian model
         try:
-            if exact:
+            if exact and opts["convexify"] == "blocks":
                 H = timed("eval", F.hessian, x, p, 1.0, lam_g)
-                tau = timed("convexify", shift.shift, H, tau_floor)
-                p_data = pattern.p_values(H.data, tau)
+                p_data = pattern.p_values(timed("convexify", model.values, H.data, prox))
+                tau = model.tau
+            elif exact:
+                H = timed("eval", F.hessian, x, p, 1.0, lam_g)
+                act = nlp.lbg == nlp.ubg  # equality rows hold in every QP: the augmentation leaves the step exact
+                act_x = nlp.lbx == nlp.ubx
+                p_data = pattern.p_values(timed("convexify", model.values, H.data, jac_data, act, act_x, prox))
+                tau = model.tau
             else:
                 tau = 0.0
-                p_data = pattern.p_values(None, 0.0, dense=bfgs.B)
+                r, c = np.triu_indices(n)
+                p_data = pattern.p_values(bfgs.B[r, c] + prox * (r == c))
         except np.linalg.LinAlgError as exc:
             status, raw = "error", f"convexification failed: {exc}"
             break
@@ -227,9 +272,13 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
             status, raw = "error", f"QP subproblem {res.status}" + (" (elastic)" if elastic else "")
             break
         d = res.d
+        nu_next = None
         # ------------------------------------------------------------ penalty and merit
         if m and not elastic:
             nu = min(max(nu, opts["penalty_margin"] * float(np.max(np.abs(res.y_g), initial=0.0))), opts["penalty_max"])
+        elif elastic and res.slack > 0.9 * _l1_violation(nlp, g) + 1e-12:
+            # the elastic step removes less than a tenth of the violation: weigh it more next time
+            nu_next = min(10.0 * nu, opts["penalty_max"])
         viol = _l1_violation(nlp, g)
         phi0 = f + nu * viol
         D = float(grad @ d) - nu * (viol - res.slack)
@@ -256,13 +305,27 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
             alpha *= opts["backtrack"]
         if not accepted:
             ls_failures += 1
-            trace.append(_row(it, f, phi0, 0.0, nu, tau, res, elastic, False, timer, tt0, t_it) | {"qp_first": first_status})
+            trace.append(
+                _row(it, f, phi0, 0.0, nu, tau, res, elastic, False, timer, tt0, t_it)
+                | {
+                    "qp_first": first_status,
+                    "dir_deriv": D,
+                    "viol1": viol,
+                    "step_inf": float(np.max(np.abs(d), initial=0.0)),
+                }
+            )
             if ls_failures > int(opts["max_line_search_failures"]):
                 status, raw = "error", "line search failed"
                 break
-            tau_floor = max(10 * tau, 1e-4)  # more convexification: shorter, safer steps
+            prox = min(max(100 * prox, 10 * tau, 1e-4), float(opts["prox_max"]))  # shorter, safer steps
             continue
-        tau_floor = 0.0
+        # a full step lets the model be trusted more, a backtracked one less
+        prox = max(prox / 10, float(opts["prox_min"])) if alpha == 1.0 else min(10 * prox, float(opts["prox_max"]))
+        if np.isfinite(radius):  # l_inf trust region: grow after a full step, shrink to the accepted one
+            step_inf = float(np.max(np.abs(d), initial=0.0))
+            radius = 2.0 * radius if alpha == 1.0 else max(alpha * step_inf, float(opts["trust_radius_min"]))
+        if nu_next is not None:
+            nu = nu_next
         # ------------------------------------------------------------ accept the step
         step = alpha if not soc_used else 1.0
         lam_g = lam_g + step * (res.y_g - lam_g)
@@ -277,7 +340,15 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         x, f, g, grad = xt, ft, gt, grad_new
         if m:
             J, jac_data = J_new, J_new.data
-        trace.append(_row(it, f, phi0, step, nu, tau, res, elastic, soc_used, timer, tt0, t_it) | {"qp_first": first_status})
+        trace.append(
+            _row(it, f, phi0, step, nu, tau, res, elastic, soc_used, timer, tt0, t_it)
+            | {
+                "qp_first": first_status,
+                "dir_deriv": D,
+                "viol1": viol,
+                "step_inf": float(np.max(np.abs(d), initial=0.0)),
+            }
+        )
     total = time.perf_counter() - t_start
     timings = dict(timer.t)
     timings["overhead"] = max(total - build_time - sum(timer.t.values()), 0.0)

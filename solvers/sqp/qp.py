@@ -54,46 +54,26 @@ def _ordered(rows: np.ndarray, cols: np.ndarray, shape: tuple[int, int]) -> tupl
 
 
 class Pattern:
-    """Index maps from CasADi's fixed patterns to OSQP's P = triu(B + tau I) and A = [J; I] (+ slacks)."""
+    """Index maps from the Hessian model's entries and CasADi's Jacobian to OSQP's P and A = [J; I].
 
-    def __init__(self, hess: sp.csc_matrix, jac: sp.csc_matrix, dense_hessian: bool = False) -> None:
-        n, m = hess.shape[0], jac.shape[0]
+    ``p_rows, p_cols`` list the upper-triangle entries (unique, ``row <= col``) whose values the
+    Hessian model produces in that order; ``p_values`` reorders them into P's CSC data.
+    """
+
+    def __init__(self, p_rows: np.ndarray, p_cols: np.ndarray, jac: sp.csc_matrix) -> None:
+        m, n = jac.shape
         self.n, self.m = n, m
-        # P: upper triangle of the Hessian pattern (or all of it for a dense BFGS model), plus the diagonal
-        if dense_hessian:
-            r, c = np.triu_indices(n)
-            self.p_src = np.full(r.size, -1)  # values come from a dense matrix
-            self.dense_index = (r, c)
-        else:
-            h = hess.tocoo()  # csc -> coo keeps the nonzero order, so src indexes hess.data
-            keep = h.row <= h.col
-            r, c, src = h.row[keep], h.col[keep], np.flatnonzero(keep)
-            diag_missing = np.setdiff1d(np.arange(n), r[r == c])
-            r = np.r_[r, diag_missing]
-            c = np.r_[c, diag_missing]
-            src = np.r_[src, np.full(diag_missing.size, -1)]
-            self.p_src = src
-            self.dense_index = None
-        self.P0, order = _ordered(np.asarray(r), np.asarray(c), (n, n))
-        self.p_order = order
-        self.p_rows, self.p_cols = np.asarray(r)[order], np.asarray(c)[order]
-        self.p_diag = self.p_rows == self.p_cols
-        if not dense_hessian:
-            self.p_src = self.p_src[order]
-        # A = [J; I]
+        assert np.all(p_rows <= p_cols)
+        self.P0, self.p_order = _ordered(np.asarray(p_rows), np.asarray(p_cols), (n, n))
+        self.p_rows, self.p_cols = np.asarray(p_rows)[self.p_order], np.asarray(p_cols)[self.p_order]
         j = jac.tocoo()
         ar = np.r_[j.row, m + np.arange(n)]
         ac = np.r_[j.col, np.arange(n)]
         self.A0, self.a_order = _ordered(ar, ac, (m + n, n))
         self.j_nnz = jac.nnz
 
-    def p_values(self, hess_data: np.ndarray | None, tau: float, dense: np.ndarray | None = None) -> np.ndarray:
-        if dense is not None:
-            r, c = self.dense_index
-            vals = dense[r, c][self.p_order]
-        else:
-            vals = np.where(self.p_src >= 0, hess_data[np.maximum(self.p_src, 0)], 0.0)
-        return vals + tau * self.p_diag
+    def p_values(self, entry_values: np.ndarray) -> np.ndarray:
+        return entry_values[self.p_order]
 
     def a_values(self, jac_data: np.ndarray) -> np.ndarray:
         return np.r_[jac_data, np.ones(self.n)][self.a_order]
@@ -141,7 +121,7 @@ class OsqpQP:
             "polishing": True,
             "eps_abs": 1e-6,
             "eps_rel": 1e-6,
-            "max_iter": 20000,
+            "max_iter": 4000,
             "adaptive_rho": True,
         } | dict(settings or {})
         self._prob: dict[bool, object] = {}
@@ -215,13 +195,14 @@ class OsqpQP:
             prob.warm_start(x=wx, y=wy)
         t1 = time.perf_counter()
         with _quiet_stdout():  # OSQP's polish prints "Polishing not needed" even with verbose off
-            res = prob.solve()
+            res = prob.solve(raise_error=False)
         t2 = time.perf_counter()
         status = _OSQP_STATUS.get(res.info.status, "error")
         x = np.asarray(res.x, float) if res.x is not None else np.full(n, np.nan)
         y = np.asarray(res.y, float) if res.y is not None else np.full(m + n, np.nan)
         slack = float(np.sum(x[n:])) if elastic else 0.0
         return QPResult(status, x[:n], y[:m], y[m : m + n], slack, int(res.info.iter), t1 - t0, t2 - t1)
+
 
 class CvxpyQP:
     """The same subproblem built in cvxpy and solved by Clarabel: slow, but assembled independently."""
@@ -274,7 +255,9 @@ class CvxpyQP:
             "unbounded": "dual_infeasible",
         }.get(prob.status, "error")
         if status not in ("solved", "solved_inaccurate"):
-            return QPResult(status, np.full(n, np.nan), np.full(m, np.nan), np.full(n, np.nan), 0.0, 0, t1 - t0, t2 - t1)
+            return QPResult(
+                status, np.full(n, np.nan), np.full(m, np.nan), np.full(n, np.nan), 0.0, 0, t1 - t0, t2 - t1
+            )
         y_g, y_x = np.zeros(m), np.zeros(n)
         # OSQP's convention: B d + q + A'y = 0 -> y = +dual on upper sides, -dual on lower sides
         if c_eq is not None:
@@ -290,3 +273,70 @@ class CvxpyQP:
         slack = float(np.sum(s_p.value + s_m.value)) if elastic else 0.0
         iters = int(prob.solver_stats.num_iters or 0)
         return QPResult(status, np.asarray(d.value).ravel(), y_g, y_x, slack, iters, t1 - t0, t2 - t1)
+
+
+class ClarabelQP:
+    """The subproblem through Clarabel's own API (interior point): robust where ADMM stalls.
+
+    Rows ``l <= a d <= u`` become cone constraints ``a d + s = b``: equalities in the zero
+    cone, each finite upper side ``a d + s = u`` and lower side ``-a d + s = -l`` with
+    ``s >= 0``; the elastic variant adds the slack columns as for OSQP. Clarabel's duals
+    ``z`` satisfy ``P d + q + A'z = 0``, so ``y = z`` on upper sides and ``-z`` on lower ones.
+    """
+
+    def __init__(self, pattern: Pattern, settings: dict | None = None) -> None:
+        self.pat = pattern
+        self.settings = {"verbose": False, "tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9} | dict(
+            settings or {}
+        )
+        self._elastic_cache: dict = {}
+
+    def solve(self, p_data, q, jac_data, lg, ug, lx, ux, *, elastic=False, rho=0.0, eps=None, warm=None) -> QPResult:
+        import clarabel
+
+        t0 = time.perf_counter()
+        pat, n, m = self.pat, self.pat.n, self.pat.m
+        P = pat.P0.copy()
+        P.data = p_data
+        A = pat.A0.copy()
+        A.data = pat.a_values(jac_data)
+        lo, hi = np.r_[lg, lx], np.r_[ug, ux]
+        q_full = q
+        if elastic:
+            P, A = OsqpQP._elastic_matrices(self, P, A)
+            lo, hi = np.r_[lo, np.zeros(2 * m)], np.r_[hi, np.full(2 * m, np.inf)]
+            q_full = np.r_[q, np.full(2 * m, rho)]
+        eq = np.isfinite(lo) & np.isfinite(hi) & (lo == hi)
+        up = np.isfinite(hi) & ~eq
+        dn = np.isfinite(lo) & ~eq
+        ie, iu, il = np.flatnonzero(eq), np.flatnonzero(up), np.flatnonzero(dn)
+        Acsr = A.tocsr()
+        Ac = sp.vstack([Acsr[ie], Acsr[iu], -Acsr[il]], format="csc")
+        b = np.r_[lo[ie], hi[iu], -lo[il]]
+        cones = [clarabel.ZeroConeT(ie.size), clarabel.NonnegativeConeT(iu.size + il.size)]
+        settings = clarabel.DefaultSettings()
+        for k, v in self.settings.items():
+            setattr(settings, k, v)
+        solver = clarabel.DefaultSolver(sp.triu(P, format="csc"), q_full, Ac, b, cones, settings)
+        t1 = time.perf_counter()
+        sol = solver.solve()
+        t2 = time.perf_counter()
+        name = str(sol.status).split(".")[-1]
+        status = {
+            "Solved": "solved",
+            "AlmostSolved": "solved_inaccurate",
+            "PrimalInfeasible": "primal_infeasible",
+            "AlmostPrimalInfeasible": "primal_infeasible",
+            "DualInfeasible": "dual_infeasible",
+            "AlmostDualInfeasible": "dual_infeasible",
+            "MaxIterations": "max_iter",
+            "MaxTime": "max_iter",
+        }.get(name, "error")
+        x = np.asarray(sol.x, float)
+        z = np.asarray(sol.z, float)
+        y = np.zeros(lo.size)
+        y[ie] = z[: ie.size]
+        y[iu] += z[ie.size : ie.size + iu.size]
+        y[il] -= z[ie.size + iu.size :]
+        slack = float(np.sum(x[n:])) if elastic else 0.0
+        return QPResult(status, x[:n], y[:m], y[m : m + n], slack, int(sol.iterations), t1 - t0, t2 - t1)

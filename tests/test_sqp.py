@@ -1,0 +1,207 @@
+"""The hand-written SQP: known NLPs, one-step QP, elastic recovery, QP cross-check, independent KKT check."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from problems import NLP
+from solvers import get
+from solvers.sqp.hessian import ConvexifiedHessian, positive_definite
+from solvers.sqp.qp import ClarabelQP, CvxpyQP, OsqpQP, Pattern
+
+
+def rosenbrock() -> NLP:
+    y = ca.SX.sym("y", 2)
+    return NLP(x=y, f=100 * (y[1] - y[0] ** 2) ** 2 + (1 - y[0]) ** 2, x0=[-1.2, 1.0], name="rosenbrock")
+
+
+def hs71() -> NLP:
+    x = ca.SX.sym("x", 4)
+    return NLP(
+        x=x,
+        f=x[0] * x[3] * (x[0] + x[1] + x[2]) + x[2],
+        g=ca.vertcat(x[0] * x[1] * x[2] * x[3], ca.sumsqr(x)),
+        lbg=[25, 40],
+        ubg=[np.inf, 40],
+        lbx=1,
+        ubx=5,
+        x0=[1, 5, 5, 1],
+        name="hs71",
+    )
+
+
+def independent_kkt(nlp: NLP, x: np.ndarray, lam_g: np.ndarray, lam_x: np.ndarray) -> float:
+    """max |grad f + J' lam_g + lam_x| with derivatives from a fresh CasADi graph (not the solver's)."""
+    grad = ca.Function("g", [nlp.x], [ca.gradient(nlp.f, nlp.x)])(x)
+    jac = ca.Function("j", [nlp.x], [ca.jacobian(nlp.g, nlp.x)])(x) if nlp.ng else ca.DM(0, nlp.nx)
+    r = np.asarray(grad).ravel() + (np.asarray(jac).T @ lam_g if nlp.ng else 0) + lam_x
+    return float(np.max(np.abs(r)))
+
+
+@pytest.mark.parametrize("hessian", ["exact", "bfgs"])
+def test_rosenbrock(hessian):
+    nlp = rosenbrock()
+    res = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={"hessian": hessian})
+    assert res.status == "converged"
+    np.testing.assert_allclose(res.x, [1.0, 1.0], atol=1e-6)
+
+
+@pytest.mark.parametrize("hessian", ["exact", "bfgs"])
+@pytest.mark.parametrize("qp", ["osqp", "clarabel"])
+def test_hs71_and_its_kkt_point(hessian, qp):
+    nlp = hs71()
+    res = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={"hessian": hessian, "qp": qp})
+    assert res.status == "converged", res.raw_status
+    assert res.objective == pytest.approx(17.0140173, rel=1e-7)
+    np.testing.assert_allclose(res.x, [1.0, 4.7429994, 3.8211503, 1.3794082], atol=1e-5)
+    assert independent_kkt(nlp, res.x, res.lam_g, res.lam_x) <= 1e-5
+    # multipliers have the right signs: the product row is active at its lower bound, x1 at its lower bound
+    assert res.lam_g[0] < 0 and res.lam_x[0] < 0
+
+
+def test_equality_constrained_qp_in_one_step():
+    # min 1/2 x'Qx + c'x s.t. Ax = b: the first SQP step is the exact solution (no proximal term)
+    x = ca.SX.sym("x", 3)
+    Q = np.array([[4.0, 1.0, 0.0], [1.0, 3.0, 0.5], [0.0, 0.5, 2.0]])
+    c = np.array([1.0, -2.0, 0.5])
+    A = np.array([[1.0, 1.0, 1.0], [1.0, -1.0, 2.0]])
+    b = np.array([1.0, 0.5])
+    nlp = NLP(x=x, f=0.5 * ca.bilin(Q, x) + ca.dot(c, x), g=ca.mtimes(A, x), lbg=b, ubg=b, x0=[5.0, -3.0, 2.0])
+    res = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={"prox_init": 0.0, "prox_min": 0.0})
+    K = np.block([[Q, A.T], [A, np.zeros((2, 2))]])
+    sol = np.linalg.solve(K, np.r_[-c, b])
+    assert res.status == "converged" and res.iterations == 1
+    np.testing.assert_allclose(res.x, sol[:3], atol=1e-8)
+    np.testing.assert_allclose(res.lam_g, sol[3:], atol=1e-6)
+
+
+def test_infeasible_linearisation_recovers_through_the_elastic_qp():
+    # at (0, 0) the rows x2 - x1^2 = 0 and x2 + x1^2 - 2 = 0 linearise to d2 = 0 and d2 = 2
+    x = ca.SX.sym("x", 2)
+    nlp = NLP(
+        x=x,
+        f=(x[0] - 2) ** 2 + x[1] ** 2,
+        g=ca.vertcat(x[1] - x[0] ** 2, x[1] + x[0] ** 2 - 2),
+        lbg=0,
+        ubg=0,
+        x0=[0.0, 0.0],
+    )
+    res = get("sqp").solve(nlp, nlp.x0, nlp.p_value)
+    assert res.trace[0]["elastic"] and res.trace[0]["qp_first"] == "primal_infeasible"
+    assert res.status == "converged"
+    np.testing.assert_allclose(res.x, [1.0, 1.0], atol=1e-7)
+
+
+def test_trace_and_time_breakdown_are_complete():
+    nlp = hs71()
+    res = get("sqp").solve(nlp, nlp.x0, nlp.p_value)
+    keys = {"merit", "alpha", "penalty", "inf_pr", "inf_du", "qp_status", "qp_iter", "t_eval", "t_qp_solve"}
+    assert all(keys <= set(t) for t in res.trace[:-1])
+    parts = ("eval", "convexify", "qp_setup", "qp_solve", "overhead", "build")
+    assert sum(res.timings[k] for k in parts) == pytest.approx(res.timings["total"], rel=1e-6)
+
+
+def test_convexified_hessian_is_positive_definite_and_keeps_convex_blocks():
+    rng = np.random.default_rng(3)
+    import scipy.sparse as sp
+
+    blocks = []
+    for k in range(6):
+        M = rng.normal(size=(4, 4))
+        blocks.append(M + M.T if k % 2 else M @ M.T + np.eye(4))  # alternately indefinite / convex
+    H = sp.block_diag(blocks, format="csc")
+    model = ConvexifiedHessian(H)
+    U = sp.csc_matrix((model.values(H.data), (model.rows, model.cols)), shape=H.shape)
+    B = (U + sp.triu(U, 1).T).toarray()
+    assert positive_definite(sp.csc_matrix(B))
+    for k in range(0, 6, 2):  # convex blocks are untouched
+        np.testing.assert_allclose(B[4 * k : 4 * k + 4, 4 * k : 4 * k + 4], blocks[k], atol=1e-10)
+
+
+def _sampled_subproblems():
+    """QPs of real problems at SQP iterates: the seed pushing task (start and a few steps in) and kth3."""
+    from problems import build_pushing, load_scenario
+    from problems.macmpec import PROBLEMS
+    from solvers.sqp.method import sqp
+    from study.relaxation import relax
+
+    out = []
+    for mpcc, sigma in ((build_pushing(load_scenario("seed")), 1e-2), (PROBLEMS["kth3"](), 1e-2)):
+        nlp = relax(mpcc, "scholtes")
+        p = np.r_[mpcc.p_value, sigma]
+        xs = [nlp.x0]
+        run = sqp(nlp, nlp.x0, p, options={"max_iter": 3})
+        xs.append(run["x"])
+        for x in xs:
+            F = nlp.functions
+            H = F.hessian(x, p, 1.0, np.zeros(nlp.ng))
+            J = F.jacobian(x, p)
+            model = ConvexifiedHessian(H, floor=1e-2)
+            pat = Pattern(model.rows, model.cols, J)
+            g = F.constraints(x, p)
+            args = (pat.p_values(model.values(H.data)), F.gradient(x, p), J.data, nlp.lbg - g, nlp.ubg - g)
+            out.append((pat, args + (np.maximum(nlp.lbx - x, -1.0), np.minimum(nlp.ubx - x, 1.0))))
+    return out
+
+
+def _qp_objective(pat: Pattern, args, res, rho: float) -> float:
+    import scipy.sparse as sp
+
+    U = sp.csc_matrix((args[0], pat.P0.indices, pat.P0.indptr), shape=pat.P0.shape)
+    B = U + sp.triu(U, 1).T
+    return float(0.5 * res.d @ (B @ res.d) + args[1] @ res.d + rho * res.slack)
+
+
+@pytest.mark.parametrize("case", range(4))
+def test_osqp_and_clarabel_subproblems_match_cvxpy(case):
+    """Catches a wrong matrix assembly (pattern maps, signs of multipliers) that an outer loop would hide.
+
+    cvxpy builds the QP from B and J independently; Clarabel's own API must agree with it to
+    solver accuracy. OSQP (ADMM) does not reach that accuracy on the pushing QPs (measured:
+    200000 iterations at eps 1e-9 do not converge), so it is held to the QP's optimal value.
+    """
+    pat, args = _sampled_subproblems()[case]
+    rho = 10.0
+    ref = CvxpyQP(pat).solve(*args, elastic=True, rho=rho)
+    assert ref.status == "solved"
+    clar = ClarabelQP(pat).solve(*args, elastic=True, rho=rho)
+    assert clar.status == "solved"
+    f_ref = _qp_objective(pat, args, ref, rho)
+    # the optimal value is well conditioned; the minimiser only to ~sqrt(tolerance / curvature)
+    assert _qp_objective(pat, args, clar, rho) == pytest.approx(f_ref, rel=1e-6, abs=1e-9)
+    np.testing.assert_allclose(clar.d, ref.d, atol=1e-3)
+    assert clar.slack == pytest.approx(ref.slack, abs=1e-5)
+    osqp_res = OsqpQP(pat, {"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iter": 50000}).solve(*args, elastic=True, rho=rho)
+    assert osqp_res.status in ("solved", "solved_inaccurate", "max_iter")
+    assert _qp_objective(pat, args, osqp_res, rho) == pytest.approx(f_ref, rel=1e-3, abs=1e-6)
+
+
+@pytest.mark.parametrize("name", ["kth1", "kth2", "kth3", "jr1", "scale1", "scholtes3", "bard1", "desilva"])
+def test_macmpec_subset_under_scholtes(name):
+    from problems.macmpec import PROBLEMS, classify
+    from study import solve
+
+    mpcc = PROBLEMS[name]()
+    rec = solve(mpcc, solver="sqp", schedule={"scheme": "scholtes", "sigma0": 1.0})
+    assert classify(mpcc, rec.x, rec.objective, rec.success) == "solved", (rec.objective, rec.metrics)
+
+
+def test_seed_scenario_result_is_what_the_validator_says():
+    from study import solve
+    from study.validate import validate
+
+    rec = solve("seed", solver="sqp", schedule={"scheme": "scholtes", "max_stages": 2}, options={"max_iter": 40})
+    assert rec.stages
+    again = validate(rec.mpcc, rec.x, with_fidelity=False)
+    assert rec.success == again["success"]
+    assert all(s["raw_status"] for s in rec.stages)
+
+
+@pytest.mark.parametrize("backend", ["casadi-sqp", "casadi-sqp-qrqp"])
+def test_casadi_sqpmethod_peer_on_hs71(backend):
+    nlp = hs71()
+    res = get(backend).solve(nlp, nlp.x0, nlp.p_value)
+    assert res.status == "converged"
+    assert res.objective == pytest.approx(17.0140173, rel=1e-6)
