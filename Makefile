@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: study macmpec schemes test bench lint clean
+.PHONY: study smoke macmpec schemes test bench lint clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -13,9 +13,11 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 study: $(STAMP)
-	$(PY) -m study summary --out results
+	$(PY) -m study study default --out results/default
 	$(PY) -m study.macmpec_table --out results
-	$(PY) -m study.seed_schemes --out results
+
+smoke: $(STAMP)
+	$(PY) -m study study smoke --out results/smoke
 
 macmpec: $(STAMP)
 	$(PY) -m study.macmpec_table --out results

@@ -85,6 +85,11 @@ class Scenario:
         data = asdict(self) | changes
         return validate(_to_raw(data), source=self.source)
 
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Scenario:
+        """The inverse of :meth:`to_dict` (re-validated)."""
+        return validate(_to_raw(d), source=str(d.get("source", "")))
+
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON form of the resolved scenario."""
         d = asdict(self)

@@ -3,7 +3,10 @@
     pushstudy solve SCENARIO [--solver ipopt] [--schedule scholtes] [--transcription euler|collocation]
                              [--knots N] [--friction seed|complementarity] [--out DIR] [--no-figure]
     pushstudy scenarios                 list shipped scenarios
-    pushstudy summary [--out results]   solve every shipped scenario (what `make study` runs)
+    pushstudy summary [--out results]   the foundation summary: every shipped scenario with Ipopt
+    pushstudy study CONFIG.toml [--out DIR] [--workers N] [--dask ADDRESS|local]
+                                [--rerun-failed] [--rerun-timeouts] [--quiet] [--no-report]
+    pushstudy report RESULTS_DIR        tables, figures and REPORT.md from a study's records
 
 Exit status: 0 the solve validated as success, 1 it ran but did not validate, 2 bad input.
 """
@@ -49,6 +52,17 @@ def _parser() -> argparse.ArgumentParser:
     m = sub.add_parser("summary", help="solve every shipped scenario with Ipopt; write a summary table and figures")
     m.add_argument("--out", type=Path, default=Path("results"))
     m.add_argument("--solver", default="ipopt")
+    st = sub.add_parser("study", help="run a study grid (resumable), then write its tables, figures and report")
+    st.add_argument("config", help="a study TOML file, or a shipped config name (default, smoke, scaling)")
+    st.add_argument("--out", type=Path, default=None, help="results folder (default results/<study name>)")
+    st.add_argument("--workers", type=int, default=None, help="concurrent runs (default: one per core)")
+    st.add_argument("--dask", default=None, metavar="ADDRESS|local", help="run on a Dask cluster")
+    st.add_argument("--rerun-failed", action="store_true", help="redo runs that ended without a valid point")
+    st.add_argument("--rerun-timeouts", action="store_true", help="redo runs that timed out")
+    st.add_argument("--quiet", action="store_true", help="no progress bar")
+    st.add_argument("--no-report", action="store_true", help="only run; do not write tables and report")
+    rp = sub.add_parser("report", help="write tables, figures and REPORT.md for a results folder")
+    rp.add_argument("results", type=Path)
     return ap
 
 
@@ -89,6 +103,38 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     return 0 if rec.success else 1
 
 
+def _cmd_study(args: argparse.Namespace) -> int:
+    from study.config import StudyConfigError, load_config
+
+    try:
+        cfg = load_config(args.config)
+    except StudyConfigError as exc:
+        raise UsageError(str(exc)) from None
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers: must be >= 1, got {args.workers}")
+    from study.runner import run_study
+
+    out = args.out or Path("results") / cfg.name
+    counts = run_study(
+        cfg,
+        out,
+        workers=args.workers,
+        dask=args.dask,
+        rerun_failed=args.rerun_failed,
+        rerun_timeouts=args.rerun_timeouts,
+        quiet=args.quiet,
+    )
+    print(
+        f"{cfg.name}: {counts['cells']} cells, ran {counts['ran']}: {counts['succeeded']} valid, "
+        f"{counts['failed']} failed, {counts['skipped']} skipped"
+    )
+    if not args.no_report:
+        from study.report import write_report
+
+        print(f"wrote {write_report(out)}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
@@ -104,6 +150,15 @@ def main(argv: list[str] | None = None) -> int:
             from study.summary import run_summary
 
             return run_summary(args.out, solver=args.solver)
+        if args.command == "study":
+            return _cmd_study(args)
+        if args.command == "report":
+            from study.report import write_report
+
+            if not (args.results / "runs").is_dir():
+                raise UsageError(f"RESULTS_DIR: {args.results} has no runs/ folder (run `pushstudy study` first)")
+            print(f"wrote {write_report(args.results)}")
+            return 0
     except UsageError as exc:
         print(f"pushstudy: error: {exc}", file=sys.stderr)
         return 2

@@ -1,0 +1,241 @@
+"""``pushstudy report RESULTS_DIR``: tables, figures and ``REPORT.md`` from a study's run records.
+
+Reads ``RESULTS_DIR/runs/*.json`` (only the keys of the study's current grid, from
+``study.json``), writes ``runs.parquet`` / ``runs.csv``, ``stages.csv``, ``iterations.parquet``,
+``summary_*.csv``, ``figures/*.png`` (and ``figures/plan.gif``) and ``REPORT.md``: a header
+(date, versions, CPU), the summary tables, the figures, the metric definitions, and
+findings computed from the tables.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from study import figures, tables
+from study.outputs import atomic_write
+from study.validate import THRESHOLDS
+
+METRICS = """\
+- **success** (the validator, `study/validate.py`, from the returned point alone): constraint
+  violation and complementarity residual max_i min(|G_i|, |H_i|) <= {constraint_violation:g},
+  pusher penetration <= {penetration:g} m, force x distance to its side <= {force_gap:g},
+  friction-cone and no-slip violations <= {cone:g}, and the final pose inside the goal box.
+  A backend's own "converged" flag is never used.
+- **faithful**: the planned push forces replayed on the continuous dynamics (scipy Radau,
+  exact Coulomb friction) end within {drift_pos_mm:g} mm and {drift_theta_deg:g} degree of the plan.
+- **status**: the backend's normalised status of the stage that produced the point
+  (`converged`, `max_iter`, `timeout`, `infeasible`, `diverged`, `error`, `skipped`); a run
+  killed at its hard wall-time limit is `timeout`, a worker that died is `error`.
+- **sgm_time_s**: shifted geometric mean of wall time, exp(mean(log(t + {shift:g} s))) - {shift:g} s,
+  with each failed run charged its time limit; **time_ratio** is it divided by the best group's.
+- **performance profile** (Dolan & More 2002): for each backend, the share of problems
+  (scenario x transcription x friction x N x schedule) it solves within tau times the
+  fastest backend's time on that problem; a failure never counts as solved.
+"""
+
+
+def _keys(out: Path) -> list[str] | None:
+    p = out / "study.json"
+    return json.loads(p.read_text())["keys"] if p.exists() else None
+
+
+def load_records(out: Path) -> list[dict[str, Any]]:
+    from study.runner import Store
+
+    return Store(out).records(_keys(out))
+
+
+def _write_png(path: Path, data: bytes | None) -> bool:
+    if data is None:
+        return False
+    atomic_write(path, data)
+    return True
+
+
+def _findings(df: pd.DataFrame, by_solver: pd.DataFrame, by_sched: pd.DataFrame) -> list[str]:
+    out = []
+    d = df[df.status != "skipped"]
+    if d.empty:
+        return ["No run completed."]
+    if not by_solver.empty:
+        best = by_solver.iloc[0]
+        out.append(
+            f"Most reliable backend: **{best.solver}**, {int(best.succeeded)}/{int(best.runs)} runs valid "
+            f"({100 * best.success_rate:.0f}%), time ratio {best.time_ratio:.2f}."
+        )
+        for r in by_solver.itertuples():
+            sub = d[d.solver == r.solver]
+            bad = sub[~sub.success]
+            if len(bad):
+                st = bad.status.value_counts().to_dict()
+                checks = pd.Series(",".join(bad.failed_checks.fillna("")).split(",")).replace("", np.nan).dropna()
+                top = checks.value_counts().head(3).to_dict()
+                out.append(
+                    f"- {r.solver}: {int(r.succeeded)}/{int(r.runs)} valid; failures by status {st}"
+                    + (f"; most failed checks {top}" if top else "")
+                    + "."
+                )
+            else:
+                out.append(f"- {r.solver}: every run valid.")
+    if not by_sched.empty:
+        top = by_sched.iloc[0]
+        out.append(
+            f"Best backend x schedule: **{top.solver} + {top.schedule}** ({int(top.succeeded)}/{int(top.runs)} valid, "
+            f"time ratio {top.time_ratio:.2f})."
+        )
+    ok = d[d.success]
+    if "faithful" in d and len(ok):
+        nf = int((ok.faithful == True).sum())  # noqa: E712
+        out.append(f"Of {len(ok)} valid plans, {nf} are also faithful under the force replay.")
+    none = d.groupby(["scenario", "transcription"])["success"].any()
+    unsolved = [f"{s}/{t}" for (s, t), v in none.items() if not v]
+    if unsolved:
+        out.append("No backend produced a valid plan for: " + ", ".join(unsolved) + ".")
+    return out
+
+
+def write_report(out: Path, with_animation: bool = True) -> Path:
+    out = Path(out)
+    records = load_records(out)
+    if not records:
+        raise FileNotFoundError(f"{out}/runs: no run records (run `pushstudy study` first)")
+    study = json.loads((out / "study.json").read_text()) if (out / "study.json").exists() else {"config": {}}
+    df = tables.runs_table(records)
+    stages = tables.stages_table(records)
+    iters = tables.iterations_table(records)
+    df.to_parquet(out / "runs.parquet", index=False)
+    atomic_write(out / "runs.csv", df.to_csv(index=False).encode())
+    atomic_write(out / "stages.csv", stages.to_csv(index=False).encode())
+    if not iters.empty:
+        iters.astype({c: str for c in iters.columns if iters[c].dtype == object}).to_parquet(
+            out / "iterations.parquet", index=False
+        )
+    by_solver = tables.summary(df, ["solver"])
+    by_sched = tables.summary(df, ["solver", "schedule"])
+    by_tr = tables.summary(df, ["solver", "transcription"])
+    by_sc = tables.summary(df, ["scenario", "solver"])
+    for name, t in (
+        ("solver", by_solver),
+        ("solver_schedule", by_sched),
+        ("transcription", by_tr),
+        ("scenario", by_sc),
+    ):
+        atomic_write(out / f"summary_{name}.csv", t.to_csv(index=False).encode())
+    fig = out / "figures"
+    made: list[tuple[str, str]] = []
+    # plans of each backend on the seed task (scholtes if present, else its best schedule)
+    seed = [r for r in records if r["config"]["scenario"] == "seed" and r["config"]["transcription"] == "euler"]
+    if seed:
+        chosen = {}
+        for r in sorted(seed, key=lambda r: (r["config"]["schedule"]["name"] != "scholtes", not r.get("success"))):
+            chosen.setdefault(r["config"]["solver"], r)
+        if _write_png(fig / "plans_seed.png", figures.plans(list(chosen.values()), "Seed task (Euler)")):
+            made.append(("plans_seed.png", "Each backend's plan on the seed task (the seed's Fig. 4 view)."))
+        best = [r for r in seed if r.get("success")]
+        if with_animation and best:
+            gif = figures.animation(min(best, key=lambda r: r.get("wall_time") or 1e9))
+            if gif:
+                atomic_write(fig / "plan.gif", gif)
+                made.append(("plan.gif", "Animation of the fastest valid seed plan."))
+    # convergence on the seed task
+    seed_keys = {r["key"] for r in seed if r["config"]["schedule"]["name"] == "scholtes"}
+    sk = {r["key"] for r in seed if r["config"]["solver"] == "ipopt"}
+    if seed_keys:
+        img = figures.convergence(
+            iters[iters.key.isin(seed_keys)] if not iters.empty else iters,
+            stages[stages.key.isin(sk)] if not stages.empty else stages,
+            "Seed task: per backend (scholtes) and per schedule (Ipopt)",
+        )
+        if _write_png(fig / "convergence_seed.png", img):
+            made.append(
+                ("convergence_seed.png", "Convergence: infeasibility per iteration, complementarity per stage.")
+            )
+    prof = tables.performance_profile(df, "solver")
+    if _write_png(fig / "profile_solver.png", figures.profiles(prof, "solver", "Performance profile: backends")):
+        made.append(("profile_solver.png", "Dolan-More performance profile over all runs, by backend."))
+    img, slopes = figures.scaling(df, "Scaling in N")
+    if _write_png(fig / "scaling.png", img):
+        made.append(("scaling.png", "Time and iterations against N (log-log) with fitted slopes."))
+    if _write_png(fig / "drift_vs_N.png", figures.drift(df, "Seed task, Ipopt + scholtes")):
+        made.append(("drift_vs_N.png", "Plan fidelity against N for both transcriptions."))
+    from problems import load_scenario
+
+    if _write_png(fig / "sparsity.png", figures.sparsity(load_scenario("seed"))):
+        made.append(("sparsity.png", "Constraint-Jacobian sparsity: direct transcription vs single shooting."))
+    # ------------------------------------------------------------ REPORT.md
+    env = next((r.get("environment") for r in records if r.get("environment")), {}) or {}
+    cfg = study.get("config", {})
+    counts = df.status.value_counts().to_dict()
+    lines = [
+        f"# Study `{cfg.get('name', out.name)}`",
+        "",
+        cfg.get("description", ""),
+        "",
+        f"- Runs: {len(df)} ({counts}); valid: {int(df.success.sum())}.",
+        f"- Date of the last run: {df.date.dropna().max() if 'date' in df else ''}; code {env.get('git', '?')}.",
+        f"- Machine: {env.get('cpu', '?')}, {env.get('cores', '?')} cores; threads per worker {env.get('threads', {})}.",
+        f"- Python {env.get('python', '?')}; " + ", ".join(f"{k} {v}" for k, v in (env.get("packages") or {}).items()),
+        "",
+        "## Findings",
+        "",
+        *_findings(df, by_solver, by_sched),
+        "",
+        "## Backends",
+        "",
+        tables.markdown(by_solver),
+        "## Backend x schedule",
+        "",
+        tables.markdown(by_sched),
+        "## Backend x transcription",
+        "",
+        tables.markdown(by_tr),
+        "## Scenario x backend",
+        "",
+        tables.markdown(by_sc),
+    ]
+    if not slopes.empty:
+        lines += ["## Scaling", "", tables.markdown(slopes)]
+    lines += ["## Figures", ""]
+    for f, cap in made:
+        lines += [f"![{cap}](figures/{f})", "", f"_{cap}_", ""]
+    lines += [
+        "## Metric definitions",
+        "",
+        METRICS.format(
+            shift=tables.SGM_SHIFT,
+            drift_pos_mm=1e3 * THRESHOLDS["drift_pos"],
+            drift_theta_deg=np.degrees(THRESHOLDS["drift_theta"]),
+            **{k: v for k, v in THRESHOLDS.items() if k not in ("drift_pos", "drift_theta")},
+        ),
+        "## All runs",
+        "",
+        tables.markdown(
+            df[
+                [
+                    "scenario",
+                    "transcription",
+                    "friction",
+                    "knots",
+                    "solver",
+                    "schedule",
+                    "status",
+                    "success",
+                    "faithful",
+                    "iterations",
+                    "wall_time",
+                    "complementarity",
+                    "constraint_violation",
+                    "drift_pos",
+                    "failed_checks",
+                ]
+            ]
+        ),
+    ]
+    rep = out / "REPORT.md"
+    atomic_write(rep, ("\n".join(lines) + "\n").encode())
+    return rep
