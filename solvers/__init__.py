@@ -42,6 +42,15 @@ try:
 except ImportError as exc:  # pragma: no cover
     MISSING["casadi-sqp"] = MISSING["casadi-sqp-qrqp"] = str(exc)
 
+try:
+    import pydrake.solvers  # noqa: F401 - the optional extra pushstudy[snopt]
+
+    from solvers import snopt as _snopt
+
+    REGISTRY["snopt"] = BackendInfo("snopt", _snopt.solve, "SNOPT through Drake (pydrake.solvers)", False)
+except ImportError as exc:
+    MISSING["snopt"] = f"{exc}; install the extra: pip install -e '.[snopt]'"
+
 
 def available() -> list[str]:
     return sorted(REGISTRY)

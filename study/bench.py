@@ -143,6 +143,80 @@ def slsqp_section(scaling_knots=SCALING_KNOTS) -> list[str]:
     return lines
 
 
+def sqp_section() -> list[str]:
+    """Our SQP against CasADi sqpmethod + OSQP, and its per-iteration breakdown and scaling."""
+    import pandas as pd
+
+    from study.bench_sqp import RUN_CAP, head_to_head, iteration_scaling
+    from study.tables import sgm
+
+    lines = ["", "## Our SQP (solvers/sqp) against CasADi sqpmethod + OSQP", ""]
+    df = pd.DataFrame(head_to_head())
+    df["charged"] = df.wall_time.where(df.success, RUN_CAP)
+    summ = df.groupby(["solver", "family"]).agg(solved=("success", "sum"), runs=("success", "size")).reset_index()
+    g = {s: sgm(d.charged) for s, d in df.groupby("solver")}
+    lines += [
+        f"MacMPEC subset (scholtes, sigma0 = 1) and the shipped scenarios (Euler, scholtes), cap {RUN_CAP:g} s per run; "
+        "solved = validated (MacMPEC: at the best known value):",
+        "",
+        *_table(summ.to_dict("records")),
+        "",
+        "- shifted geometric mean of time (failures charged the cap): "
+        + ", ".join(f"{s} {v:.3g} s" for s, v in g.items())
+        + (
+            f"; ratio sqp / casadi-sqp = **{g['sqp'] / g['casadi-sqp']:.2f}**."
+            if {"sqp", "casadi-sqp"} <= set(g)
+            else "."
+        ),
+        "",
+    ]
+    rows = iteration_scaling()
+    ok = [r for r in rows if "s_per_iter" in r]
+    lines += [
+        "One scholtes stage of the seed task from the start point, 15 SQP iterations, fresh process per N; "
+        "shares of the loop time per iteration:",
+        "",
+        *_table(rows),
+        "",
+    ]
+    if len(ok) >= 2:
+        n = np.array([r["knots"] for r in ok], float)
+        k = np.polyfit(np.log(n), np.log([r["s_per_iter"] for r in ok]), 1)[0]
+        lines.append(f"- time per SQP iteration grows as N^{k:.2f} over N = {[int(v) for v in n]}.")
+        big = [r for r in ok if r["knots"] >= 40]
+        if big:
+            lines.append(
+                "- Python overhead share at N >= 40: "
+                + ", ".join(f"N={r['knots']}: {100 * r['overhead_share']:.1f}%" for r in big)
+                + "."
+            )
+        _scaling_plot(ok)
+        lines.append("")
+        lines.append("![SQP time per iteration against N](figures/sqp_scaling.png)")
+    return lines
+
+
+def _scaling_plot(rows: list[dict]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = np.array([r["knots"] for r in rows], float)
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    for key, label in (("s_per_iter", "total"), ("qp_solve_share", "QP solve"), ("overhead_share", "Python")):
+        y = np.array([r[key] * (1 if key == "s_per_iter" else r["s_per_iter"]) for r in rows], float)
+        k = np.polyfit(np.log(n), np.log(np.maximum(y, 1e-12)), 1)[0]
+        ax.loglog(n, y, "o-", label=f"{label} (slope {k:.2f})")
+    ax.set_xlabel("knots N")
+    ax.set_ylabel("s per SQP iteration")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    Path("results/figures").mkdir(parents=True, exist_ok=True)
+    fig.savefig("results/figures/sqp_scaling.png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     repeats = int(argv[0]) if argv else REPEATS
@@ -166,6 +240,7 @@ def main(argv: list[str] | None = None) -> int:
         *_table(rows),
     ]
     lines += slsqp_section()
+    lines += sqp_section()
     Path("results").mkdir(exist_ok=True)
     Path("results/bench.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

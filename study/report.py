@@ -32,7 +32,8 @@ METRICS = """\
   (`converged`, `max_iter`, `timeout`, `infeasible`, `diverged`, `error`, `skipped`); a run
   killed at its hard wall-time limit is `timeout`, a worker that died is `error`.
 - **sgm_time_s**: shifted geometric mean of wall time, exp(mean(log(t + {shift:g} s))) - {shift:g} s,
-  with each failed run charged its time limit; **time_ratio** is it divided by the best group's.
+  with each failed run charged the largest time limit of the study (the same charge for every
+  backend, whatever its own limit); **time_ratio** is it divided by the best group's.
 - **performance profile** (Dolan & More 2002): for each backend, the share of problems
   (scenario x transcription x friction x N x schedule) it solves within tau times the
   fastest backend's time on that problem; a failure never counts as solved.

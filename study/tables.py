@@ -7,7 +7,8 @@ row per solver iteration (whatever trace the backend reports).
 
 Summary statistics: success rate, and the shifted geometric mean of wall time
 ``sgm(t) = exp(mean(log(t + s))) - s`` (shift ``s`` = :data:`SGM_SHIFT` s), where a failed
-run is charged its time limit; it is reported normalised to the best group (= 1.0).
+run is charged the largest time limit of the table (the same charge for every backend); it
+is reported normalised to the best group (= 1.0).
 """
 
 from __future__ import annotations
@@ -91,10 +92,12 @@ def iterations_table(records: list[dict[str, Any]]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def charged_time(df: pd.DataFrame) -> pd.Series:
-    """Wall time, with failures (and missing times) charged the run's time limit."""
+def charged_time(df: pd.DataFrame, cap: float | None = None) -> pd.Series:
+    """Wall time, with failures (and missing times) charged ``cap`` (default: the largest time
+    limit in ``df``, so that a backend given a shorter limit gains nothing by failing fast)."""
+    cap = float(df["time_limit"].astype(float).max()) if cap is None else cap
     t = df["wall_time"].astype(float).where(df["success"], np.nan)
-    return t.fillna(df["time_limit"].astype(float))
+    return t.fillna(cap)
 
 
 def sgm(values: pd.Series, shift: float = SGM_SHIFT) -> float:

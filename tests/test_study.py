@@ -222,8 +222,10 @@ def test_record_schema(tmp_path):
 def test_shifted_geometric_mean_and_charged_time():
     assert tables.sgm(pd.Series([1.0, 1.0]), shift=1.0) == pytest.approx(1.0)
     assert tables.sgm(pd.Series([0.0, 3.0]), shift=1.0) == pytest.approx(1.0)  # exp(mean(log 1, log 4)) - 1
-    df = pd.DataFrame({"wall_time": [2.0, 5.0, np.nan], "success": [True, False, False], "time_limit": [10.0] * 3})
-    assert tables.charged_time(df).tolist() == [2.0, 10.0, 10.0]
+    df = pd.DataFrame(
+        {"wall_time": [2.0, 5.0, np.nan], "success": [True, False, False], "time_limit": [10.0, 10.0, 4.0]}
+    )
+    assert tables.charged_time(df).tolist() == [2.0, 10.0, 10.0]  # the largest limit, for every failure
 
 
 def test_summary_and_profile_on_a_hand_made_table():

@@ -16,7 +16,9 @@ def resting():
     mpcc = build_pushing(sc, transcription="euler", friction="complementarity")
     X = np.zeros((sc.knots + 1, 10))
     X[:, 3:5] = sc.pusher_start
-    x = initial_guess(mpcc, SliderModel(sc), overrides={"X": X})
+    # at rest the maximum-dissipation speed gamma is 0 (the start point keeps it at 1e-3 for full-rank rows)
+    speed = np.zeros(mpcc.blocks["speed"].shape)
+    x = initial_guess(mpcc, SliderModel(sc), overrides={"X": X, "speed": speed})
     return mpcc, x
 
 

@@ -1,0 +1,138 @@
+"""SNOPT (sparse SQP, Gill, Murray & Saunders) through Drake's ``pydrake.solvers``: the seed's solver.
+
+The NLP is posed as a ``MathematicalProgram`` whose cost and constraint evaluators call the
+MPCC's compiled CasADi functions: values, and for Drake's AutoDiffXd inputs the chain rule
+``d(out)/dz = (CasADi gradient or sparse Jacobian) @ dx/dz`` (no finite differences, no
+re-derivation); the constraint declares the Jacobian's sparsity pattern to Drake.
+Variable bounds are one bounding-box constraint. Options (SNOPT's names, with defaults):
+
+=============================  ========  =====================================
+``major_feasibility``          1e-8      "Major feasibility tolerance"
+``major_optimality``           1e-6      "Major optimality tolerance"
+``minor_feasibility``          1e-8      "Minor feasibility tolerance"
+``major_iterations``           3000      "Major iterations limit"
+``iterations``                 200000    "Iterations limit" (minor, total)
+``max_wall_time``              600 s     "Time limit"
+=============================  ========  =====================================
+
+Any other key is passed to SNOPT as an option name. SNOPT's ``info`` code is mapped to
+the normalised statuses and kept as the raw status. Drake reports no iteration count or
+trace for SNOPT: ``iterations`` counts constraint evaluations with derivatives instead
+(one per major iteration and line-search trial), and the trace is empty.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from problems.mpcc import NLP
+from solvers.base import SolverResult
+
+DEFAULTS: dict[str, Any] = {
+    "major_feasibility": 1e-8,
+    "major_optimality": 1e-6,
+    "minor_feasibility": 1e-8,
+    "major_iterations": 3000,
+    "iterations": 200000,
+    "max_wall_time": 600.0,
+}
+_NAMES = {
+    "major_feasibility": "Major feasibility tolerance",
+    "major_optimality": "Major optimality tolerance",
+    "minor_feasibility": "Minor feasibility tolerance",
+    "major_iterations": "Major iterations limit",
+    "iterations": "Iterations limit",
+    "max_wall_time": "Time limit",
+}
+
+
+def status_of(info: int) -> str:
+    """SNOPT 7 info codes (User's Guide, section 8.6) to the normalised statuses."""
+    if info in (1, 2, 3):  # optimal; feasible point (no objective); requested accuracy not quite achieved
+        return "converged"
+    if 11 <= info <= 16:
+        return "infeasible"
+    if info in (21, 22):
+        return "diverged"
+    if info in (31, 32, 33):
+        return "max_iter"
+    if info == 34:
+        return "timeout"
+    return "error"  # 41-44 numerical difficulties, 5x-6x user functions, 7x-9x stops and input errors
+
+
+def solve(
+    nlp: NLP,
+    x0: np.ndarray,
+    p: np.ndarray,
+    *,
+    lam_x0: np.ndarray | None = None,
+    lam_g0: np.ndarray | None = None,
+    options: Mapping[str, Any] | None = None,
+) -> SolverResult:
+    from pydrake.autodiffutils import AutoDiffXd, ExtractGradient, ExtractValue, InitializeAutoDiff
+    from pydrake.solvers import MathematicalProgram, SnoptSolver
+
+    opts = DEFAULTS | {k: v for k, v in dict(options or {}).items() if k != "warm_start_duals"}
+    t0 = time.perf_counter()
+    F = nlp.functions
+    n, m = nlp.nx, nlp.ng
+    p = np.asarray(p, float)
+    calls = {"jac": 0}
+
+    def cost(z):
+        if z.dtype == float:
+            return F.objective(z, p)
+        v = ExtractValue(z).ravel()
+        return AutoDiffXd(F.objective(v, p), F.gradient(v, p) @ ExtractGradient(z))
+
+    def constraints(z):
+        if z.dtype == float:
+            return F.constraints(z, p)
+        v = ExtractValue(z).ravel()
+        calls["jac"] += 1
+        J = F.jacobian(v, p)
+        return InitializeAutoDiff(F.constraints(v, p), np.asarray(J @ ExtractGradient(z))).ravel()
+
+    prog = MathematicalProgram()
+    x = prog.NewContinuousVariables(n, "x")
+    prog.AddCost(cost, vars=x)
+    rows = None
+    if m:
+        rows = prog.AddConstraint(constraints, nlp.lbg, nlp.ubg, x)
+        pat = F.jac_pattern
+        r, c = pat.get_triplet()
+        rows.evaluator().SetGradientSparsityPattern(list(zip(map(int, r), map(int, c))))
+    box = prog.AddBoundingBoxConstraint(nlp.lbx, nlp.ubx, x)
+    prog.SetInitialGuess(x, np.clip(np.asarray(x0, float), nlp.lbx, nlp.ubx))
+    solver = SnoptSolver()
+    if not solver.available():
+        return SolverResult("skipped", "SNOPT not available in this Drake build", np.asarray(x0, float), np.nan, 0, 0.0)
+    for key, value in opts.items():
+        prog.SetSolverOption(solver.solver_id(), _NAMES.get(key, key), value)
+    build = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    res = solver.Solve(prog)
+    wall = time.perf_counter() - t1
+    info = int(res.get_solver_details().info)
+    xs = np.asarray(res.GetSolution(x), float)
+    # Drake's duals are <= 0 on an active upper side; CasADi's (and ours) are >= 0 there
+    lam_g = -np.asarray(res.GetDualSolution(rows), float) if m else np.zeros(0)
+    lam_x = -np.asarray(res.GetDualSolution(box), float)
+    return SolverResult(
+        status=status_of(info),
+        raw_status=f"SNOPT info {info}",
+        x=xs,
+        objective=float(F.objective(xs, p)),
+        iterations=calls["jac"],
+        solve_time=wall,
+        build_time=build,
+        lam_g=lam_g,
+        lam_x=lam_x,
+        evaluations=dict(F.counters),
+        message="iterations = constraint evaluations with derivatives (Drake exposes no SNOPT iteration count)",
+    )

@@ -1,0 +1,81 @@
+"""SNOPT through Drake: small NLPs, MacMPEC under scholtes, the seed task, and the collocation cross-check.
+
+Skipped with the reason when Drake (the optional extra ``pushstudy[snopt]``) is not installed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from solvers import MISSING, get
+
+pytestmark = pytest.mark.skipif("snopt" in MISSING, reason=f"snopt backend not installed: {MISSING.get('snopt')}")
+
+
+def test_hs71_with_signed_multipliers():
+    from tests.test_sqp import hs71
+
+    nlp = hs71()
+    res = get("snopt").solve(nlp, nlp.x0, nlp.p_value)
+    assert res.status == "converged" and res.raw_status == "SNOPT info 1"
+    assert res.objective == pytest.approx(17.0140173, rel=1e-7)
+    np.testing.assert_allclose(res.x, [1.0, 4.7429994, 3.8211503, 1.3794082], atol=1e-5)
+    from tests.test_sqp import independent_kkt
+
+    assert independent_kkt(nlp, res.x, res.lam_g, res.lam_x) <= 1e-5
+
+
+def test_rosenbrock():
+    from tests.test_sqp import rosenbrock
+
+    nlp = rosenbrock()
+    res = get("snopt").solve(nlp, nlp.x0, nlp.p_value)
+    assert res.status == "converged"
+    np.testing.assert_allclose(res.x, [1.0, 1.0], atol=1e-5)
+
+
+def test_info_codes_map_to_statuses():
+    from solvers.snopt import status_of
+
+    assert [status_of(c) for c in (1, 3, 13, 21, 32, 34, 41, 91)] == [
+        "converged",
+        "converged",
+        "infeasible",
+        "diverged",
+        "max_iter",
+        "timeout",
+        "error",
+        "error",
+    ]
+
+
+@pytest.mark.parametrize(
+    "name", ["kth1", "kth2", "kth3", "jr1", "jr2", "scale1", "scholtes3", "bard1", "gauvin", "nash1"]
+)
+def test_macmpec_subset_under_scholtes(name):
+    from problems.macmpec import PROBLEMS, classify
+    from study import solve
+
+    mpcc = PROBLEMS[name]()
+    rec = solve(mpcc, solver="snopt", schedule={"scheme": "scholtes", "sigma0": 1.0})
+    assert classify(mpcc, rec.x, rec.objective, rec.success) == "solved", (rec.objective, rec.metrics)
+
+
+def test_seed_scenario_succeeds_per_the_validator():
+    from study import solve
+    from study.validate import validate
+
+    rec = solve("seed", solver="snopt", schedule="scholtes", time_limit=300)
+    again = validate(rec.mpcc, rec.x, with_fidelity=False)
+    assert rec.success and again["success"], rec.metrics
+
+
+def test_our_hermite_simpson_matches_drake_direct_collocation():
+    from study.drake_crosscheck import drake, ours
+
+    a, b = ours(), drake()
+    assert a["status"] == b["status"] == "converged"
+    assert a["cost"] == pytest.approx(b["cost"], rel=1e-8)
+    np.testing.assert_allclose(a["X"], b["X"], atol=1e-8)
+    np.testing.assert_allclose(a["U"], b["U"], atol=1e-7)
