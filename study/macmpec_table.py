@@ -22,7 +22,7 @@ import pandas as pd
 from study.parallel import pool
 
 RUN_TIME_LIMIT = 60.0  # s per (problem, backend, scheme)
-DEFAULT_BACKENDS = ("ipopt", "slsqp")  # backends compared by default (others with --backend)
+DEFAULT_BACKENDS = ("ipopt", "slsqp", "sqp", "casadi-sqp", "casadi-sqp-qrqp", "snopt")  # compared by default
 CLASSES = ("solved", "feasible", "failed")
 
 

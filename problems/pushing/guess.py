@@ -103,14 +103,14 @@ def initial_guess(mpcc: MPCC, model: SliderModel, overrides: dict[str, np.ndarra
     for j, x in enumerate(nonpen):
         weights[j, int(np.argmax(np.asarray(geom(x)[0]).ravel()))] = 1.0
     put("w", weights)
-    # friction: seed d = v/|v|_delta, s = |v|_delta (> 0, so the link rows v = d s have full rank);
+    # friction: seed s = max(|v|, delta) > 0 (so the link rows v = d s have full rank), d = v / s;
     # complementarity: v = gamma d with gamma >= GAMMA_FLOOR, d = v/gamma (at rest: d = 0, gamma small)
     delta = meta.get("speed_smoothing", 1e-3)
     dirs, speeds = [], []
     for x in fric:
         v = np.asarray(vel(x))
         if meta["friction"] == "seed":
-            s = np.sqrt(np.sum(v**2, axis=1) + delta**2)
+            s = np.maximum(np.linalg.norm(v, axis=1), delta)
         else:
             s = np.maximum(np.linalg.norm(v, axis=1), GAMMA_FLOOR)
         dirs.append((v / s[:, None]).ravel())
