@@ -6,6 +6,8 @@
 
 from __future__ import annotations
 
+import importlib.util
+
 from solvers.base import STATUSES, BackendInfo, SolverResult
 
 REGISTRY: dict[str, BackendInfo] = {}
@@ -42,14 +44,13 @@ try:
 except ImportError as exc:  # pragma: no cover
     MISSING["casadi-sqp"] = MISSING["casadi-sqp-qrqp"] = str(exc)
 
-try:
-    import pydrake.solvers  # noqa: F401 - the optional extra pushstudy[snopt]
-
+# Drake (the optional extra pushstudy[snopt]) is large: it is found here but imported on first use
+if importlib.util.find_spec("pydrake") is not None:
     from solvers import snopt as _snopt
 
     REGISTRY["snopt"] = BackendInfo("snopt", _snopt.solve, "SNOPT through Drake (pydrake.solvers)", False)
-except ImportError as exc:
-    MISSING["snopt"] = f"{exc}; install the extra: pip install -e '.[snopt]'"
+else:
+    MISSING["snopt"] = "Drake (pydrake) is not installed; install the extra: pip install -e '.[snopt]'"
 
 
 def available() -> list[str]:

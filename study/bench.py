@@ -18,7 +18,7 @@ import numpy as np
 
 REPEATS = 5
 SCALING_KNOTS = (10, 20, 40, 80)
-FULL_RUN_LIMIT = 600.0  # s, cap of the full SLSQP run
+FULL_RUN_LIMIT = 300.0  # s, cap of the full SLSQP run
 
 
 def bench_case(transcription: str, friction: str, knots: int | None, repeats: int) -> dict:
@@ -121,11 +121,14 @@ def slsqp_section(scaling_knots=SCALING_KNOTS) -> list[str]:
     scaling = []
     for n in scaling_knots:
         for solver in ("slsqp", "ipopt"):
-            scaling.append(run_case(solver, n, "exact", 5 if solver == "slsqp" else 10))
+            iters = {10: 5, 20: 5, 40: 3}.get(n, 2) if solver == "slsqp" else 10
+            scaling.append(run_case(solver, n, "exact", iters))
             print(scaling[-1], flush=True)
     lines += [
-        "Scaling in N: one scholtes stage, SLSQP 5 iterations and Ipopt 10, exact derivatives, size cap lifted; "
-        "`peak_rss_mb` is the process's peak resident memory, `solve_rss_growth_mb` its growth during the solve:",
+        "Scaling in N: one scholtes stage, SLSQP 5 iterations (3 at N = 40, 2 at N = 80) and Ipopt 10, exact "
+        "derivatives, size cap lifted; "
+        "`peak_rss_mb` is the process's peak resident memory, `solve_rss_growth_mb` the peak growth of "
+        "the resident set during the solve (sampled every 5 ms):",
         "",
         *_table(scaling),
         "",

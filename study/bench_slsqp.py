@@ -20,6 +20,41 @@ import numpy as np
 SIGMA = 1e-2
 
 
+class _RssSampler:
+    """Peak growth of the resident set during a block, sampled from /proc/self/statm every 5 ms."""
+
+    def __init__(self) -> None:
+        import os
+
+        self.page = os.sysconf("SC_PAGE_SIZE")
+        self.growth_mb = float("nan")
+
+    def _rss(self) -> int:
+        with open("/proc/self/statm") as fh:
+            return int(fh.read().split()[1]) * self.page
+
+    def __enter__(self):
+        import threading
+
+        self.base = self.peak = self._rss()
+        self._stop = threading.Event()
+
+        def poll():
+            while not self._stop.wait(0.005):
+                self.peak = max(self.peak, self._rss())
+
+        self._thread = threading.Thread(target=poll, daemon=True)
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+        self.peak = max(self.peak, self._rss())
+        self.growth_mb = (self.peak - self.base) / 2**20
+        return False
+
+
 def _case(solver: str, knots: int, derivatives: str, max_iter: int) -> dict:
     from problems import build_pushing, load_scenario
     from solvers import get
@@ -30,12 +65,13 @@ def _case(solver: str, knots: int, derivatives: str, max_iter: int) -> dict:
     nlp = relax(mpcc, "scholtes")
     nlp.functions  # noqa: B018 - compile before timing the solve
     build = time.perf_counter() - t0
-    rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    sampler = _RssSampler()
     if solver == "slsqp":
         opts = {"derivatives": derivatives, "max_iter": max_iter, "max_variables": 10**6, "max_wall_time": 900}
     else:
         opts = {"max_iter": max_iter}
-    res = get(solver).solve(nlp, nlp.x0, np.r_[mpcc.p_value, SIGMA], options=opts)
+    with sampler:
+        res = get(solver).solve(nlp, nlp.x0, np.r_[mpcc.p_value, SIGMA], options=opts)
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return {
         "solver": solver,
@@ -49,7 +85,7 @@ def _case(solver: str, knots: int, derivatives: str, max_iter: int) -> dict:
         "s_per_iter": res.solve_time / max(res.iterations, 1),
         "build_s": build,
         "peak_rss_mb": rss / 1024,
-        "solve_rss_growth_mb": (rss - rss_before) / 1024,
+        "solve_rss_growth_mb": sampler.growth_mb,
         "f_evals": res.evaluations.get("f", 0),
         "g_evals": res.evaluations.get("g", 0),
     }
