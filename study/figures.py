@@ -53,9 +53,8 @@ def plans(records: list[dict[str, Any]], title: str) -> bytes | None:
         mpcc = _mpcc_of(r)
         verdict = "valid" if r.get("success") else "INVALID"
         faithful = (r.get("metrics") or {}).get("faithful")
-        label = f"{r['config']['solver']} / {r['config']['schedule']['name']}: {verdict}" + (
-            ", faithful" if faithful else ""
-        )
+        who = r["config"]["solver"] if len({q["config"]["solver"] for q in recs}) > 1 else r["config"]["scenario"]
+        label = f"{who} / {r['config']['schedule']['name']}: {verdict}" + (", faithful" if faithful else "")
         draw_plan(ax, mpcc, np.asarray(r["x"], float), label)
         ax.grid(alpha=0.3)
     for ax in axes.ravel()[len(recs) :]:

@@ -143,6 +143,22 @@ def write_report(out: Path, with_animation: bool = True) -> Path:
             if gif:
                 atomic_write(fig / "plan.gif", gif)
                 made.append(("plan.gif", "Animation of the fastest valid seed plan."))
+    # Ipopt's plan on every scenario, per transcription (seed friction, scholtes)
+    for tr in ("euler", "collocation"):
+        per = [
+            r
+            for r in records
+            if r["config"]["solver"] == "ipopt"
+            and r["config"]["transcription"] == tr
+            and r["config"]["friction"] == "seed"
+            and r["config"]["schedule"]["name"] == "scholtes"
+        ]
+        first: dict[str, dict] = {}
+        for r in sorted(per, key=lambda r: r["config"]["knots"]):  # each scenario at its smallest N
+            first.setdefault(r["config"]["scenario"], r)
+        per = [first[k] for k in sorted(first)]
+        if len(per) > 1 and _write_png(fig / f"plans_ipopt_{tr}.png", figures.plans(per, f"Ipopt plans, {tr}")):
+            made.append((f"plans_ipopt_{tr}.png", f"Ipopt's plan on every scenario ({tr}, seed friction, scholtes)."))
     # convergence on the seed task
     seed_keys = {r["key"] for r in seed if r["config"]["schedule"]["name"] == "scholtes"}
     sk = {r["key"] for r in seed if r["config"]["solver"] == "ipopt"}
