@@ -17,15 +17,16 @@ from study.api import RunRecord
 from study.validate import THRESHOLDS, pushing_trajectory
 
 
-def _jsonable(v: Any) -> Any:
+def jsonable(v: Any) -> Any:
+    """A JSON-safe copy: numpy arrays and scalars to lists and numbers, non-finite floats to None."""
     if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
+        return {str(k): jsonable(x) for k, x in v.items()}
     if isinstance(v, list | tuple):
-        return [_jsonable(x) for x in v]
+        return [jsonable(x) for x in v]
     if isinstance(v, np.ndarray):
-        return _jsonable(v.tolist())
+        return jsonable(v.tolist())
     if isinstance(v, np.generic):
-        return _jsonable(v.item())
+        return jsonable(v.item())
     if isinstance(v, float) and not math.isfinite(v):
         return None
     return v
@@ -90,7 +91,7 @@ def result_document(rec: RunRecord) -> dict[str, Any]:
         doc["friction"] = meta["friction"]
         doc["force_interpolation"] = meta["force_interpolation"]
         doc["dt_s"] = meta["dt"]
-    return _jsonable(doc)
+    return jsonable(doc)
 
 
 def write_outputs(rec: RunRecord, out: Path, figure: bool = True) -> list[Path]:

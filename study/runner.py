@@ -33,10 +33,8 @@ from multiprocessing import connection as mp_connection
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from study.config import RunSpec, StudyConfig, expand
-from study.outputs import atomic_write
+from study.outputs import atomic_write, jsonable
 
 HARD_FACTOR, HARD_GRACE = 1.25, 15.0  # hard limit = HARD_FACTOR * time_limit + HARD_GRACE (s)
 
@@ -77,21 +75,6 @@ def environment() -> dict[str, Any]:
         "date": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
         "host": platform.node(),
     }
-
-
-def _clean(v: Any) -> Any:
-    """JSON-safe copy: numpy to lists/scalars, non-finite floats to None."""
-    if isinstance(v, dict):
-        return {str(k): _clean(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [_clean(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return _clean(v.tolist())
-    if isinstance(v, np.generic):
-        v = v.item()
-    if isinstance(v, float) and not np.isfinite(v):
-        return None
-    return v
 
 
 def execute(spec: dict[str, Any]) -> dict[str, Any]:
@@ -152,7 +135,7 @@ def _child(spec: dict[str, Any], out: str) -> None:
     worker_init()
     rec = execute(spec)
     rec["environment"] = environment()
-    Path(out).write_text(json.dumps(_clean(rec)))
+    Path(out).write_text(json.dumps(jsonable(rec)))
 
 
 def _failure(spec: dict[str, Any], status: str, raw: str, wall: float) -> dict[str, Any]:
@@ -212,7 +195,7 @@ class Store:
             return None
 
     def save(self, rec: dict[str, Any]) -> None:
-        atomic_write(self.path(rec["key"]), json.dumps(_clean(rec)).encode())
+        atomic_write(self.path(rec["key"]), json.dumps(jsonable(rec)).encode())
 
     def records(self, keys: list[str] | None = None) -> list[dict[str, Any]]:
         paths = [self.path(k) for k in keys] if keys is not None else sorted(self.runs.glob("*.json"))
@@ -343,7 +326,7 @@ def run_study(
     store = Store(out)
     atomic_write(
         Path(out) / "study.json",
-        json.dumps(_clean({"config": asdict(cfg), "keys": [s.key for s in specs]}), indent=1).encode(),
+        json.dumps(jsonable({"config": asdict(cfg), "keys": [s.key for s in specs]}), indent=1).encode(),
     )
     work = todo(specs, store, rerun_failed, rerun_timeouts)
     workers = workers or os.cpu_count() or 1

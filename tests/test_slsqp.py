@@ -8,6 +8,7 @@ from problems import MPCC, NLP
 from solvers import get
 from solvers.slsqp import constraint_rows
 from study import solve
+from tests.test_sqp import hs71
 
 
 def test_row_translation():
@@ -18,21 +19,6 @@ def test_row_translation():
     # lower sides: rows 2, 3; upper sides: rows 1, 3; the free row 4 is dropped
     assert rows.tolist() == [2, 3, 1, 3] and sign.tolist() == [1, 1, -1, -1]
     assert bound.tolist() == [1.0, -2.0, 3.0, 2.0]
-
-
-def hs71():
-    x = ca.SX.sym("x", 4)
-    return NLP(
-        x=x,
-        f=x[0] * x[3] * (x[0] + x[1] + x[2]) + x[2],
-        g=ca.vertcat(x[0] * x[1] * x[2] * x[3], ca.sumsqr(x)),
-        lbg=[25, 40],
-        ubg=[np.inf, 40],
-        lbx=1,
-        ubx=5,
-        x0=[1, 5, 5, 1],
-        name="hs71",
-    )
 
 
 @pytest.mark.parametrize("mode", ["exact", "finite-difference"])
