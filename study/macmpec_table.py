@@ -16,10 +16,10 @@ import platform
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from study.parallel import pool
+from study.tables import markdown
 
 RUN_TIME_LIMIT = 60.0  # s per (problem, backend, scheme)
 DEFAULT_BACKENDS = ("ipopt", "slsqp", "sqp", "casadi-sqp", "casadi-sqp-qrqp", "snopt")  # compared by default
@@ -111,20 +111,6 @@ def matrix(df: pd.DataFrame, backend: str) -> pd.DataFrame:
     return m.reindex(sorted(m.index))
 
 
-def _md_table(df: pd.DataFrame, index: bool = False) -> str:
-    if index:
-        df = df.reset_index()
-    cols = [str(c) for c in df.columns]
-
-    def cell(v) -> str:
-        if isinstance(v, float):
-            return "" if np.isnan(v) else f"{v:.3g}"
-        return str(v)
-
-    head = "| " + " | ".join(cols) + " |\n|" + "---|" * len(cols) + "\n"
-    return head + "".join("| " + " | ".join(cell(v) for v in r) + " |\n" for r in df.itertuples(index=False))
-
-
 def write(df: pd.DataFrame, out: Path) -> Path:
     from study.outputs import atomic_write
 
@@ -145,7 +131,7 @@ def write(df: pd.DataFrame, out: Path) -> Path:
         "",
         "## Totals",
         "",
-        _md_table(tot),
+        markdown(tot),
     ]
     best = tot.iloc[0]
     lines += [
@@ -158,7 +144,7 @@ def write(df: pd.DataFrame, out: Path) -> Path:
         "",
     ]
     for backend in df.backend.unique():
-        lines += [f"## Per problem: {backend}", "", _md_table(matrix(df, backend), index=True)]
+        lines += [f"## Per problem: {backend}", "", markdown(matrix(df, backend).reset_index())]
         bad = df[(df.backend == backend) & (df.result != "solved")]
         if len(bad):
             lines += ["Not solved (objective found vs best known; checks failed or error):", ""]

@@ -16,6 +16,7 @@ from pathlib import Path
 import pandas as pd
 
 from study.parallel import pool
+from study.tables import markdown
 
 RUN_TIME_LIMIT = 60.0  # s per run
 DEFAULT_BACKENDS = ("ipopt", "slsqp")  # backends compared by default (others with --backend)
@@ -67,7 +68,6 @@ def tasks(backends: list[str] | None = None, scenario: str = "seed") -> list[dic
 
 
 def write(df: pd.DataFrame, out: Path) -> Path:
-    from study.macmpec_table import _md_table
     from study.outputs import atomic_write
 
     cols = [
@@ -95,7 +95,7 @@ def write(df: pd.DataFrame, out: Path) -> Path:
         "`success` is the validator's verdict on the returned point; `complementarity` is "
         "max_i min(|G_i|, |H_i|) there; `iterations` and `wall_time_s` sum all stages.",
         "",
-        _md_table(df[[c for c in cols if c in df]]),
+        markdown(df[[c for c in cols if c in df]]),
     ]
     for b, sub in df.groupby("backend"):
         ok = sub[sub.success == True]  # noqa: E712 - pandas column

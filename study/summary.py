@@ -17,6 +17,7 @@ import numpy as np
 import pandas as pd
 
 from study.parallel import pool
+from study.tables import markdown
 
 RUN_TIME_LIMIT = 90.0  # s per run (keeps `make study` near 15 minutes on 2 cores)
 DRIFT_KNOTS = (10, 20, 40)
@@ -66,16 +67,6 @@ def _one(task: dict) -> dict:
             "traceback": traceback.format_exc(limit=3),
         }
     return row
-
-
-def _md(df: pd.DataFrame) -> str:
-    def cell(v) -> str:
-        if isinstance(v, float):
-            return "" if np.isnan(v) else f"{v:.3g}"
-        return str(v)
-
-    head = "| " + " | ".join(df.columns) + " |\n|" + "---|" * len(df.columns) + "\n"
-    return head + "".join("| " + " | ".join(cell(v) for v in r) + " |\n" for r in df.itertuples(index=False))
 
 
 def run_summary(out: Path, solver: str = "ipopt", workers: int | None = None) -> int:
@@ -143,10 +134,10 @@ def run_summary(out: Path, solver: str = "ipopt", workers: int | None = None) ->
         "the continuous dynamics with exact Coulomb friction, end within 5 mm and 1 degree of the plan. "
         f"Each run is capped at {RUN_TIME_LIMIT:.0f} s.\n",
         f"**{int(sc.success.sum())}/{len(sc)} runs succeed; {int((sc.success & (sc.faithful == True)).sum())} are also faithful.**\n",  # noqa: E712
-        _md(sc[[c for c in cols if c in sc]]),
+        markdown(sc[[c for c in cols if c in sc]]),
         "\n## Plan fidelity against N (seed task)\n",
         "![drift vs N](figures/drift_vs_N.png)\n",
-        _md(dr[[c for c in cols if c in dr]]),
+        markdown(dr[[c for c in cols if c in dr]]),
     ]
     (out / "summary.md").write_text("\n".join(text))
     print(f"wrote {out / 'summary.md'}: {int(sc.success.sum())}/{len(sc)} scenario runs succeed")
