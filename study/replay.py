@@ -9,10 +9,13 @@ Written independently of the transcriptions (plain numpy): the slider state
 with the planned body-frame push force ``F_B`` applied at the planned body-frame contact
 point ``p_B`` (a force-controlled pusher holding its contact point), interpolated between
 knots as the transcription assumes ("previous": row n over [t_n, t_{n+1}]; "linear").
-Coulomb friction is regularised only below ``V_REG`` = 1e-6 m/s and integrated with the
-stiff Radau method at tight tolerances, so the replay is Coulomb's law to within
-~1e-6 m/s (a resting body under a load below the friction limit creeps at most ~1e-6 m/s);
-a body at rest under no load stays at rest.
+Coulomb friction is regularised only below ``V_REG`` = 1e-6 m/s and integrated with
+LSODA (automatic stiff/non-stiff switching) at tight tolerances, so the replay is Coulomb's
+law to within ~1e-6 m/s (a resting body under a load below the friction limit creeps at
+most ~1e-6 m/s); a body at rest under no load stays at rest. LSODA rather than Radau: on
+a collocation plan that holds the slider at rest under load, Radau's finite-difference
+Jacobians of the near-discontinuous friction overflowed and it ran > 300 s; LSODA took
+0.11 s and BDF 60 s, and both ended within 1e-10 m of each other.
 """
 
 from __future__ import annotations
@@ -24,9 +27,10 @@ from scipy.integrate import solve_ivp
 
 from problems import geometry as geo
 
-V_REG = 1e-6  # m/s (1e-7 made Radau crawl on resting bodies under load)
+V_REG = 1e-6  # m/s (1e-7 made the stiff integrators crawl on resting bodies under load)
 REPLAY_TIME_LIMIT = 20.0  # s of computing per replay; beyond it the replay fails (unfaithful)
 RTOL, ATOL = 1e-10, 1e-12
+METHOD = "LSODA"
 
 
 def slider_rhs(y: np.ndarray, force_body: np.ndarray, point_body: np.ndarray, scenario) -> np.ndarray:
@@ -58,7 +62,7 @@ def integrate(y0: np.ndarray, t_span: tuple[float, float], force_body, point_bod
             raise RuntimeError(f"replay integration exceeded {REPLAY_TIME_LIMIT} s")
         return slider_rhs(y, fb(t), pb(t), scenario)
 
-    sol = solve_ivp(rhs, t_span, y0, method="Radau", rtol=RTOL, atol=ATOL)
+    sol = solve_ivp(rhs, t_span, y0, method=METHOD, rtol=RTOL, atol=ATOL)
     if not sol.success:
         raise RuntimeError(f"replay integration failed: {sol.message}")
     return sol.y[:, -1]

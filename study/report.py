@@ -26,7 +26,7 @@ METRICS = """\
   pusher penetration <= {penetration:g} m, force x distance to its side <= {force_gap:g},
   friction-cone and no-slip violations <= {cone:g}, and the final pose inside the goal box.
   A backend's own "converged" flag is never used.
-- **faithful**: the planned push forces replayed on the continuous dynamics (scipy Radau,
+- **faithful**: the planned push forces replayed on the continuous dynamics (scipy LSODA,
   exact Coulomb friction) end within {drift_pos_mm:g} mm and {drift_theta_deg:g} degree of the plan.
 - **status**: the backend's normalised status of the stage that produced the point
   (`converged`, `max_iter`, `timeout`, `infeasible`, `diverged`, `error`, `skipped`); a run

@@ -33,9 +33,12 @@ def test_mpcc_rejects_mismatched_pairs():
         MPCC(x=x, f=x[0], G=x, H=x[0])
 
 
-@pytest.mark.parametrize("friction", ["seed", "complementarity"])
-def test_seed_task_euler_succeeds(friction):
-    rec = solve("seed", solver="ipopt", schedule="scholtes", transcription="euler", friction=friction)
+@pytest.mark.parametrize(
+    "transcription, friction",
+    [("euler", "seed"), ("euler", "complementarity"), ("collocation", "seed"), ("collocation", "complementarity")],
+)
+def test_seed_task_succeeds(transcription, friction):
+    rec = solve("seed", solver="ipopt", schedule="scholtes", transcription=transcription, friction=friction)
     m = rec.metrics
     assert rec.success, m["failed_checks"]
     assert m["constraint_violation"] <= 1e-6 and m["complementarity"] <= 1e-6
@@ -50,3 +53,23 @@ def test_seed_task_at_40_knots_is_faithful():
     rec = solve("seed", solver="ipopt", transcription="euler", friction="seed", knots=40)
     assert rec.success, rec.metrics["failed_checks"]
     assert rec.faithful, (rec.metrics["drift_pos"], rec.metrics["drift_theta"])
+
+
+def test_huber_speed_is_exact_above_delta_and_c1():
+    from problems.pushing.transcription import smoothed_speed
+
+    delta = 1e-3
+    v = np.array([0.0, 0.5e-3, 1e-3, 2e-3, 0.3])
+    s = smoothed_speed(v**2, delta, "huber")
+    assert np.allclose(s[2:], v[2:], rtol=0, atol=1e-15)  # |v| itself from delta up
+    assert s[0] == pytest.approx(delta / 2)  # > 0 at rest: the link rows v = d s keep full rank
+    assert np.all(s >= v)  # so |d| = |v|/s <= 1 is consistent
+    eps = 1e-9  # value and slope continuous at |v| = delta
+    lo, hi = smoothed_speed((delta - eps) ** 2, delta, "huber"), smoothed_speed((delta + eps) ** 2, delta, "huber")
+    assert (hi - lo) / (2 * eps) == pytest.approx(1.0, rel=1e-5)
+    # the same function on CasADi symbols
+    q = ca.SX.sym("q")
+    f = ca.Function("s", [q], [smoothed_speed(q, delta, "huber")])
+    assert np.allclose([float(f(x**2)) for x in v], s)
+    # sqrt smoothing is never exact: 0.986 of Coulomb's direction at 6 mm/s
+    assert 6e-3 / smoothed_speed(6e-3**2, delta, "sqrt") == pytest.approx(0.9864, abs=1e-4)

@@ -17,6 +17,7 @@ import numpy as np
 from problems import geometry as geo
 from problems.mpcc import MPCC
 from problems.pushing.model import SliderModel
+from problems.pushing.transcription import smoothed_speed
 
 APPROACH_FRACTION = 1 / 3  # share of the horizon the pusher spends reaching the slider
 GAMMA_FLOOR = 1e-3  # m/s, smallest start value of the complementarity friction's speed gamma
@@ -103,13 +104,15 @@ def initial_guess(mpcc: MPCC, model: SliderModel, overrides: dict[str, np.ndarra
     for j, x in enumerate(nonpen):
         weights[j, int(np.argmax(np.asarray(geom(x)[0]).ravel()))] = 1.0
     put("w", weights)
-    # friction: seed s = max(|v|, delta) > 0 (so the link rows v = d s have full rank), d = v / s;
+    # friction: seed s = max(|v|, delta) > 0 ("sqrt"; "huber": its own |v|_delta) (so the link rows v = d s have full rank), d = v / s;
     # complementarity: v = gamma d with gamma >= GAMMA_FLOOR, d = v/gamma (at rest: d = 0, gamma small)
     delta = meta.get("speed_smoothing", 1e-3)
     dirs, speeds = [], []
     for x in fric:
         v = np.asarray(vel(x))
-        if meta["friction"] == "seed":
+        if meta["friction"] == "seed" and meta.get("smoothing") == "huber":
+            s = smoothed_speed(np.sum(v**2, axis=1), delta, "huber")  # >= delta/2 > 0
+        elif meta["friction"] == "seed":
             s = np.maximum(np.linalg.norm(v, axis=1), delta)
         else:
             s = np.maximum(np.linalg.norm(v, axis=1), GAMMA_FLOOR)

@@ -19,14 +19,31 @@ simplex weights ``w >= 0, sum_k w_k = 1, sum_k w_k d_k >= 0``. The slacks ``gap`
 Table friction at support point i, ``f_i = -mu_t N_i d_i`` with direction variables
 ``d_i`` (world frame) tied to the point velocity v_i:
 
-* ``friction="seed"`` (seed VI.A): ``v_i = d_i s_i, |d_i|^2 <= 1, s_i = |v_i|_delta`` with
-  ``|v|_delta = sqrt(|v|^2 + delta^2)``. The seed's ``|v_i|`` is not differentiable at 0.
-  Exact alternatives were measured here and fail: ``s_i^2 = |v_i|^2`` has a zero gradient at
-  rest (Ipopt: singular steps at every stage), and ``s_i = d_i . v_i`` hides the unrelaxed
-  complementarity ``s_i (1 - |d_i|^2) = 0``. So the seed formulation smooths the speed:
-  ``d_i = v_i / |v_i|_delta`` is the regularised Coulomb law, exact as delta -> 0, whose
-  effect (creep below ~delta, no true sticking) the fidelity replay measures against
-  exact Coulomb friction. Default delta = ``SPEED_SMOOTHING`` = 1e-3 m/s.
+* ``friction="seed"`` (seed VI.A): ``v_i = d_i s_i, |d_i|^2 <= 1, s_i = |v_i|_delta``. The
+  seed's ``|v_i|`` is not differentiable at 0. Exact alternatives were measured here and
+  fail: ``s_i^2 = |v_i|^2`` has a zero gradient at rest (Ipopt: singular steps at every
+  stage), and ``s_i = d_i . v_i`` hides the unrelaxed complementarity ``s_i (1 - |d_i|^2) = 0``.
+  So the seed formulation smooths the speed, ``d_i = v_i / |v_i|_delta`` (the regularised
+  Coulomb law, exact as delta -> 0; creep below ~delta, no true sticking), in one of two
+  shapes (:func:`smoothed_speed`, ``smoothing=``):
+
+  - ``"sqrt"``: ``|v|_delta = sqrt(|v|^2 + delta^2)`` (default with Euler);
+  - ``"huber"``: ``|v|`` for ``|v| >= delta``, ``(|v|^2 + delta^2) / (2 delta)`` below
+    (default with collocation): exact Coulomb above delta.
+
+  Why collocation needs ``"huber"``. With first-order-hold pusher accelerations, sticking
+  contact (relative position and velocity zero at consecutive knots, and at the midpoint)
+  leaves one condition per interval on the slider's contact-point acceleration ``a``:
+  ``D = a_c - (a_n + a_{n+1})/2`` must be the same in every interval of the contact phase
+  (the pusher's offset ``u - a`` is then ``2 D / 3``), and the contact forces drop out of it.
+  Steady pushing has ``D = 0``, so the friction at the three points of an interval must be
+  linear in time. ``"sqrt"`` friction is never saturated (``|d| = 0.986`` at 6 mm/s), so a
+  push that starts from rest violates it for several intervals: on the seed task every
+  schedule stalled with complementarity ~4e-3 and Ipopt reported local infeasibility at
+  sigma ~ 1e-5. With ``"huber"`` friction is exactly Coulomb once the speed exceeds delta,
+  and the seed task with collocation solves (valid, 0.7 mm drift in the replay). With Euler
+  (no midpoints) ``"sqrt"`` stays the default: ``"huber"`` took 2355 Ipopt iterations on the
+  seed task against 312. Default delta = ``SPEED_SMOOTHING`` = 1e-3 m/s.
 * ``friction="complementarity"`` (maximum dissipation): ``v_i = gamma_i d_i``,
   ``0 <= gamma_i perp 1 - |d_i|^2 >= 0``; these pairs join the MPCC's pairs.
 
@@ -80,8 +97,29 @@ from problems.variables import VariableLayout
 Transcription = Literal["euler", "collocation"]
 Friction = Literal["seed", "complementarity"]
 TRANSCRIPTIONS = ("euler", "collocation")
-SPEED_SMOOTHING = 1e-3  # m/s, delta in |v|_delta = sqrt(|v|^2 + delta^2) (seed friction)
+SPEED_SMOOTHING = 1e-3  # m/s, delta of the seed friction's smoothed speed |v|_delta
 FRICTIONS = ("seed", "complementarity")
+SMOOTHINGS = ("sqrt", "huber")
+DEFAULT_SMOOTHING = {"euler": "sqrt", "collocation": "huber"}  # measured choices, see module docstring
+
+
+def smoothed_speed(q, delta: float, kind: str):
+    """Smoothed speed |v|_delta (m/s) from ``q = |v|^2``, for CasADi or numpy arguments.
+
+    ``"sqrt"``: ``sqrt(q + delta^2)``. ``"huber"``: ``sqrt(q)`` for ``|v| >= delta`` and
+    ``(q + delta^2) / (2 delta)`` below (C1 at ``|v| = delta``): exact Coulomb above delta.
+    """
+    symbolic = isinstance(q, (ca.SX, ca.MX))
+    sqrt = ca.sqrt if symbolic else np.sqrt
+    if kind == "sqrt":
+        return sqrt(q + delta**2)
+    if kind != "huber":
+        raise ValueError(f"smoothing: {kind!r} is not one of {SMOOTHINGS}")
+    below = (q + delta**2) / (2 * delta)
+    if symbolic:
+        return ca.if_else(q >= delta**2, ca.sqrt(ca.fmax(q, delta**2)), below)
+    q = np.asarray(q, float)
+    return np.where(q >= delta**2, np.sqrt(np.maximum(q, delta**2)), below)
 
 
 class _Constraints:
@@ -94,6 +132,8 @@ class _Constraints:
         self.G: list[ca.SX] = []
         self.H: list[ca.SX] = []
         self.labels: list[str] = []
+        self.rows: list[str] = []  # one label per constraint row, for diagnostics
+        self.tag = ""
 
     def eq(self, e: ca.SX) -> None:
         self.add(e, 0.0, 0.0)
@@ -106,6 +146,7 @@ class _Constraints:
         self.g.append(e)
         self.lb += [lo] * e.numel()
         self.ub += [hi] * e.numel()
+        self.rows += [self.tag] * e.numel()
 
     def pair(self, G: ca.SX, H: ca.SX, label: str) -> None:
         G, H = ca.vec(G), ca.vec(H)
@@ -146,11 +187,16 @@ def build(
     knots: int | None = None,
     guess: dict[str, np.ndarray] | None = None,
     speed_smoothing: float = SPEED_SMOOTHING,
+    smoothing: str | None = None,
 ) -> MPCC:
     """Build the pushing MPCC of a scenario. ``guess`` overrides blocks of the start point;
-    ``speed_smoothing`` is delta (m/s) of the seed friction's ``|v|_delta``."""
+    ``speed_smoothing`` is delta (m/s) of the seed friction's ``|v|_delta`` and ``smoothing``
+    its shape (``"sqrt"`` or ``"huber"``; default per transcription, ``DEFAULT_SMOOTHING``)."""
     if not speed_smoothing > 0:
         raise ValueError(f"speed_smoothing: must be > 0 m/s, got {speed_smoothing!r}")
+    smoothing = DEFAULT_SMOOTHING.get(transcription, "sqrt") if smoothing is None else smoothing
+    if smoothing not in SMOOTHINGS:
+        raise ValueError(f"smoothing: {smoothing!r} is not one of {SMOOTHINGS}")
     if transcription not in TRANSCRIPTIONS:
         raise ValueError(f"transcription: {transcription!r} is not one of {TRANSCRIPTIONS}")
     if friction not in FRICTIONS:
@@ -191,6 +237,7 @@ def build(
     def contact(c: int, x: ca.SX, lam: ca.SX, ft: ca.SX, pair_with: tuple[ca.SX, ...] | None = None) -> None:
         d, cc, w = model.side_coordinates(x)
         gap, slip = GAP[c, :].T, SLIP[c, :].T
+        C.tag = f"contact[{c}]"
         C.geq(gap - d)
         C.geq(gap + d)
         C.geq(gap - cc + model.L / 2)
@@ -207,11 +254,13 @@ def build(
 
     def outside(j: int, x: ca.SX) -> None:
         d, _, _ = model.side_coordinates(x)
+        C.tag = f"outside[{j}]"
         C.geq(ca.dot(W[j, :].T, d))
         C.eq(ca.sum1(W[j, :].T) - 1.0)
 
     def friction_link(j: int, x: ca.SX, at_rest: bool = False) -> ca.SX:
         fdir = ca.reshape(DIR[j, :], 2, S).T  # S x 2
+        C.tag = f"friction[{j}]"
         if at_rest:  # velocity fixed to 0 by the task: static friction anywhere in the disk
             V.bound("speed", (j, slice(None)), 0.0, 0.0)
             for i in range(S):
@@ -222,7 +271,7 @@ def build(
             C.eq(vi - di * si)
             if friction == "seed":
                 C.add(ca.sumsqr(di), -np.inf, 1.0)
-                C.eq(si - ca.sqrt(ca.sumsqr(vi) + speed_smoothing**2))
+                C.eq(si - smoothed_speed(ca.sumsqr(vi), speed_smoothing, smoothing))
             else:
                 C.pair(si, 1.0 - ca.sumsqr(di), f"friction[{j},{i}]")
         return fdir
@@ -235,6 +284,7 @@ def build(
             fdir = friction_link(n, xn1, at_rest=n == N - 1 and scenario.rest_at_goal)
             # accelerations: push force at q_n, friction with lever arms at q_{n+1}
             a = model.acceleration(xn, U[n, :].T, LAM[n, :].T, FT[n, :].T, fdir, x_fric=xn1)
+            C.tag = f"dynamics[{n}]"
             C.eq(xn1[0:5] - (xn[0:5] + h * xn[5:10]))
             C.eq(xn1[5:10] - (xn[5:10] + h * a))
             contact(n, xn, LAM[n, :].T, FT[n, :].T)
@@ -261,6 +311,7 @@ def build(
             outside(2 * n, xs[n])
         for n in range(N):
             xc = XC[n, :].T
+            C.tag = f"collocation[{n}]"
             C.eq(xc - hermite_midpoint(xs[n], xs[n + 1], fk[n], fk[n + 1], h))
             lam_c = (LAM[n, :] + LAM[n + 1, :]).T / 2
             ft_c = (FT[n, :] + FT[n + 1, :]).T / 2
@@ -298,6 +349,8 @@ def build(
             "dt": h,
             "force_interpolation": "linear" if colloc else "previous",
             "speed_smoothing": speed_smoothing,
+            "smoothing": smoothing if friction == "seed" else None,
+            "row_labels": C.rows,
         },
     )
     from problems.pushing.guess import initial_guess
