@@ -28,7 +28,7 @@ from scipy.integrate import solve_ivp
 from problems import geometry as geo
 
 V_REG = 1e-6  # m/s (1e-7 made the stiff integrators crawl on resting bodies under load)
-REPLAY_TIME_LIMIT = 20.0  # s of computing per replay; beyond it the replay fails (unfaithful)
+REPLAY_TIME_LIMIT = 20.0  # s of computing per replay (all intervals); beyond it the replay fails (unfaithful)
 RTOL, ATOL = 1e-10, 1e-12
 METHOD = "LSODA"
 
@@ -51,11 +51,14 @@ def _constant(value):
     return lambda t: c
 
 
-def integrate(y0: np.ndarray, t_span: tuple[float, float], force_body, point_body, scenario) -> np.ndarray:
-    """Integrate over t_span with force/point given as constants or callables of t."""
+def integrate(
+    y0: np.ndarray, t_span: tuple[float, float], force_body, point_body, scenario, deadline: float | None = None
+) -> np.ndarray:
+    """Integrate over t_span with force/point given as constants or callables of t; raises after
+    ``deadline`` (a ``time.perf_counter()`` value; default REPLAY_TIME_LIMIT from now)."""
     fb = force_body if callable(force_body) else _constant(force_body)
     pb = point_body if callable(point_body) else _constant(point_body)
-    deadline = time.perf_counter() + REPLAY_TIME_LIMIT
+    deadline = time.perf_counter() + REPLAY_TIME_LIMIT if deadline is None else deadline
 
     def rhs(t: float, y: np.ndarray) -> np.ndarray:
         if time.perf_counter() > deadline:
@@ -77,6 +80,7 @@ def replay(
     """
     y = np.r_[states[0, 0:3], states[0, 5:8]].astype(float)
     out = [y]
+    deadline = time.perf_counter() + REPLAY_TIME_LIMIT  # for the whole replay
     for n in range(len(times) - 1):
         t0, t1 = times[n], times[n + 1]
         if interpolation == "previous":
@@ -89,6 +93,6 @@ def replay(
             fb, pb = lerp(force_body), lerp(point_body)
         else:
             raise ValueError(f"interpolation: {interpolation!r} is not 'previous' or 'linear'")
-        y = integrate(y, (t0, t1), fb, pb, scenario)
+        y = integrate(y, (t0, t1), fb, pb, scenario, deadline)
         out.append(y)
     return np.array(out)

@@ -205,3 +205,47 @@ def test_casadi_sqpmethod_peer_on_hs71(backend):
     res = get(backend).solve(nlp, nlp.x0, nlp.p_value)
     assert res.status == "converged"
     assert res.objective == pytest.approx(17.0140173, rel=1e-6)
+
+
+@pytest.mark.parametrize("large", ["gershgorin", "shift"])
+def test_large_hessian_components_are_convexified(large):
+    """A chain-coupled indefinite Hessian (one component larger than block_max, as collocation
+    gives) becomes positive definite; the Gershgorin rule shifts each variable on its own."""
+    import scipy.sparse as sp
+
+    rng = np.random.default_rng(7)
+    n = 40
+    main = rng.normal(size=n)
+    off = rng.normal(size=n - 1)
+    H = sp.diags([off, main, off], [-1, 0, 1], format="csc")
+    model = ConvexifiedHessian(H, block_max=8, large=large)
+    U = sp.csc_matrix((model.values(H.data), (model.rows, model.cols)), shape=H.shape)
+    B = U + sp.triu(U, 1).T
+    assert positive_definite(B.tocsc())
+    if large == "gershgorin":  # diagonal dominance, and a row already dominant is left alone
+        Bd = B.toarray()
+        assert np.all(np.diag(Bd) >= np.sum(np.abs(Bd), 1) - np.abs(np.diag(Bd)) - 1e-12)
+        dominant = main - np.r_[np.abs(off), 0] - np.r_[0, np.abs(off)] > 1e-8
+        np.testing.assert_allclose(np.diag(Bd)[dominant], main[dominant])
+
+
+def test_osqp_failure_falls_back_to_clarabel_and_still_solves_hs71():
+    nlp = hs71()
+    res = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={"osqp": {"max_iter": 1}})  # ADMM cannot finish
+    assert res.status == "converged"
+    assert any(t.get("qp_fallback_from") == "max_iter" for t in res.trace[:-1])
+    np.testing.assert_allclose(res.objective, 17.0140173, rtol=1e-6)
+    off = get("sqp").solve(
+        nlp, nlp.x0, nlp.p_value, options={"osqp": {"max_iter": 1}, "qp_fallback": None, "max_iter": 30}
+    )
+    assert off.status != "converged" or not np.isclose(off.objective, 17.0140173, rtol=1e-6)
+
+
+def test_acceptable_level_stops_a_run_whose_tolerances_cannot_be_met():
+    nlp = hs71()
+    strict = {"tol_du": 0.0, "max_iter": 200}  # stationarity exactly zero: never met in floating point
+    res = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options=strict)
+    assert res.status == "converged" and res.raw_status.startswith("acceptable level")
+    np.testing.assert_allclose(res.objective, 17.0140173, rtol=1e-6)
+    res_off = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options=strict | {"acceptable_iter": 0})
+    assert res_off.status != "converged"  # without it the run ends at a limit or a failed line search

@@ -104,11 +104,13 @@ class ConvexifiedHessian:
     Hessian pattern and the diagonal, computed once.
     """
 
-    def __init__(self, H: sp.csc_matrix, block_max: int = 64, floor: float = 1e-8) -> None:
+    def __init__(self, H: sp.csc_matrix, block_max: int = 64, floor: float = 1e-8, large: str = "shift") -> None:
         from scipy.sparse.csgraph import connected_components
 
+        if large not in ("shift", "gershgorin"):
+            raise ValueError(f"large: {large!r} is not 'shift' or 'gershgorin'")
         n = H.shape[0]
-        self.n, self.floor = n, floor
+        self.n, self.floor, self.large = n, floor, large
         h = H.tocoo()  # same nonzero order as H.data
         graph = sp.csc_matrix((np.ones(h.nnz), (h.row, h.col)), shape=(n, n))
         ncomp, label = connected_components(graph, directed=False)
@@ -185,10 +187,23 @@ class ConvexifiedHessian:
         if self.big_index.size:
             nbg = self.big_index.size
             Hb = sp.csc_matrix((H_data[self.big_full_k], self.big_full_rc), shape=(nbg, nbg))
-            self.tau = self.shift.shift(Hb, tau_floor)
             vals = np.r_[H_data[self.big_k], np.zeros(self.n_big_entries - self.big_k.size)]
             out[self.n_small_entries :] = vals
-            out[self.big_diag_mask[self.n_small_entries :].nonzero()[0] + self.n_small_entries] += self.tau
+            diag_pos = self.big_diag_mask[self.n_small_entries :].nonzero()[0] + self.n_small_entries
+            if self.large == "gershgorin":
+                # per-variable shift to diagonal dominance: delta_i = max(0, floor + sum_j!=i |H_ij| - H_ii)
+                a = abs(Hb).tocsr()
+                hd = Hb.diagonal()
+                off = np.asarray(a.sum(axis=1)).ravel() - np.abs(hd)
+                delta = np.maximum(0.0, self.floor + off - hd) + tau_floor
+                self.tau = float(np.max(delta, initial=0.0))
+                # diag_pos follows the order of the big diagonal entries: present ones, then the extra ones
+                rows_big = self.rows[diag_pos]
+                loc = np.searchsorted(self.big_index, rows_big)
+                out[diag_pos] += delta[loc]
+            else:
+                self.tau = self.shift.shift(Hb, tau_floor)
+                out[diag_pos] += self.tau
         return out
 
 

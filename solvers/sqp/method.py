@@ -64,13 +64,19 @@ DEFAULTS: dict[str, Any] = {
     "qp_eps_max": 1e-4,
     "qp_eps_min": 1e-8,
     "bfgs_max_variables": 1500,
-    "convexify": "augmented",  # "augmented" (H + rho J_A'J_A + tau I) or "blocks" (eigenvalues per block)
+    "convexify": "blocks",  # "blocks" (eigenvalues per Hessian block) or "augmented" (H + rho J_A'J_A + tau I)
     "block_max": 64,
+    "large_blocks": "gershgorin",  # Hessian components > block_max: "gershgorin" (per-variable shift) or "shift" (tau I)
     "hessian_floor": 1e-8,  # smallest eigenvalue of a convexified block
     "prox_init": 1e-2,  # proximal term mu I added to B: divided by 10 after a full step, x10 after a short one
     "prox_min": 1e-8,
     "prox_max": 1e6,  # Hessian components up to this size are convexified by eigenvalue modification
     "osqp": {},  # extra OSQP settings
+    "qp_fallback": "clarabel",  # re-solve an OSQP subproblem that ends max_iter / inaccurate / failed (None: off)
+    "acceptable_iter": 10,  # stop ("acceptable level") after this many consecutive acceptable iterates
+    "acceptable_pr": 1e-8,
+    "acceptable_du": 1e-4,  # times s_d
+    "acceptable_comp": 1e-6,  # times s_d
 }
 QP_OK = ("solved", "solved_inaccurate")
 
@@ -133,6 +139,8 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
             raise ValueError(f"sqp option {key!r} is unknown; options are {sorted(DEFAULTS)}")
     if opts["hessian"] not in ("exact", "bfgs"):
         raise ValueError(f"sqp option hessian: {opts['hessian']!r} is not 'exact' or 'bfgs'")
+    if opts["qp_fallback"] not in (None, "clarabel"):
+        raise ValueError(f"sqp option qp_fallback: {opts['qp_fallback']!r} is not 'clarabel' or None")
     if opts["qp"] not in ("osqp", "clarabel", "cvxpy"):
         raise ValueError(f"sqp option qp: {opts['qp']!r} is not 'osqp', 'clarabel' or 'cvxpy'")
     t_start = time.perf_counter()
@@ -150,7 +158,15 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
 
     # ---------------------------------------------------------------- set-up (patterns, QP object)
     t0 = time.perf_counter()
-    ckey = ("sqp", opts["hessian"], opts["convexify"], opts["qp"], repr(sorted(opts["osqp"].items())))
+    ckey = (
+        "sqp",
+        opts["hessian"],
+        opts["convexify"],
+        opts["qp"],
+        opts["qp_fallback"],
+        opts["large_blocks"],
+        repr(sorted(opts["osqp"].items())),
+    )
     if ckey not in nlp.cache:
         import scipy.sparse as sp
 
@@ -160,6 +176,7 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
                 F.hessian(nlp.x0, p, 1.0, np.zeros(m)),
                 block_max=int(opts["block_max"]),
                 floor=float(opts["hessian_floor"]),
+                large=opts["large_blocks"],
             )
             rows, cols = model.rows, model.cols
         elif exact:
@@ -174,8 +191,9 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
             "cvxpy": lambda: CvxpyQP(pattern),
             "clarabel": lambda: ClarabelQP(pattern),
         }[opts["qp"]]()
-        nlp.cache[ckey] = (pattern, qp, model)
-    pattern, qp, model = nlp.cache[ckey]
+        fallback = ClarabelQP(pattern) if opts["qp"] == "osqp" and opts["qp_fallback"] == "clarabel" else None
+        nlp.cache[ckey] = (pattern, qp, model, fallback)
+    pattern, qp, model, fallback = nlp.cache[ckey]
     build_time = time.perf_counter() - t0
 
     x = np.clip(np.asarray(x0, float), nlp.lbx, nlp.ubx)
@@ -195,26 +213,30 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
     trace: list[dict[str, float]] = []
     status, raw = "max_iter", "iteration limit"
     it = 0
+    n_acceptable = 0
 
     def eval_fg(xt):
         return timed("eval", F.objective, xt, p), (timed("eval", F.constraints, xt, p) if m else np.zeros(0))
 
-    def solve_qp(p_data, lg, ug, elastic=False, eps=None) -> QPResult:
-        res = qp.solve(
-            p_data,
-            grad,
-            jac_data,
-            lg,
-            ug,
-            np.maximum(nlp.lbx - x, -radius),
-            np.minimum(nlp.ubx - x, radius),
-            elastic=elastic,
-            rho=nu,
-            eps=eps,
-            warm=warm,
-        )
+    fallbacks = 0
+
+    def solve_qp(p_data, lg, ug, elastic=False, eps=None, q=None, rho=None) -> QPResult:
+        nonlocal fallbacks
+        q = grad if q is None else q
+        rho = nu if rho is None else rho
+        args = (p_data, q, jac_data, lg, ug, np.maximum(nlp.lbx - x, -radius), np.minimum(nlp.ubx - x, radius))
+        res = qp.solve(*args, elastic=elastic, rho=rho, eps=eps, warm=warm)
         timer.add("qp_setup", res.setup_time)
         timer.add("qp_solve", res.solve_time)
+        if fallback is not None and (res.status not in ("solved",) or not np.all(np.isfinite(res.d))):
+            # ADMM stalls on these degenerate subproblems: an interior-point solve of the same QP
+            fb = fallback.solve(*args, elastic=elastic, rho=rho, eps=eps)
+            timer.add("qp_setup", fb.setup_time)
+            timer.add("qp_solve", fb.solve_time)
+            if fb.status in QP_OK + ("primal_infeasible",):
+                fallbacks += 1
+                fb.fallback_from = res.status
+                res = fb
         if isinstance(model, AugmentedHessian) and np.all(np.isfinite(res.d)):
             res.y_g, res.y_x = model.true_multipliers(res.y_g, res.y_x, J @ res.d if m else np.zeros(0), res.d)
         return res
@@ -229,6 +251,15 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
             and kkt.comp <= opts["tol_comp"] * kkt.scale
         ):
             status, raw = "converged", "KKT tolerances met"
+            break
+        acceptable = (
+            kkt.pr <= opts["acceptable_pr"]
+            and kkt.du <= opts["acceptable_du"] * kkt.scale
+            and kkt.comp <= opts["acceptable_comp"] * kkt.scale
+        )
+        n_acceptable = n_acceptable + 1 if acceptable else 0
+        if n_acceptable >= int(opts["acceptable_iter"]) > 0:
+            status, raw = "converged", f"acceptable level ({n_acceptable} iterations)"
             break
         if it >= int(opts["max_iter"]):
             break
@@ -268,17 +299,25 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
             nu = max(nu, 1.0)
             res = solve_qp(p_data, lg, ug, elastic=True, eps=eps)
             elastic = True
+            # steering (Byrd, Nocedal & Waltz 2008): the least linearised violation reachable
+            # in this model, then nu raised (x10, at most 3 times) until the step removes at
+            # least a tenth of what is removable; no raise when nothing can be removed
+            feas = solve_qp(p_data, lg, ug, elastic=True, eps=eps, q=np.zeros(n), rho=1.0)
+            if feas.status in QP_OK:
+                v0 = _l1_violation(nlp, g)
+                target = v0 - 0.1 * max(v0 - feas.slack, 0.0)
+                for _ in range(3):
+                    if res.status in QP_OK and res.slack <= target + 1e-12 or nu >= opts["penalty_max"]:
+                        break
+                    nu = min(10.0 * nu, opts["penalty_max"])
+                    res = solve_qp(p_data, lg, ug, elastic=True, eps=eps)
         if res.status not in QP_OK + ("max_iter",) or not np.all(np.isfinite(res.d)):
             status, raw = "error", f"QP subproblem {res.status}" + (" (elastic)" if elastic else "")
             break
         d = res.d
-        nu_next = None
         # ------------------------------------------------------------ penalty and merit
         if m and not elastic:
             nu = min(max(nu, opts["penalty_margin"] * float(np.max(np.abs(res.y_g), initial=0.0))), opts["penalty_max"])
-        elif elastic and res.slack > 0.9 * _l1_violation(nlp, g) + 1e-12:
-            # the elastic step removes less than a tenth of the violation: weigh it more next time
-            nu_next = min(10.0 * nu, opts["penalty_max"])
         viol = _l1_violation(nlp, g)
         phi0 = f + nu * viol
         D = float(grad @ d) - nu * (viol - res.slack)
@@ -324,8 +363,6 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         if np.isfinite(radius):  # l_inf trust region: grow after a full step, shrink to the accepted one
             step_inf = float(np.max(np.abs(d), initial=0.0))
             radius = 2.0 * radius if alpha == 1.0 else max(alpha * step_inf, float(opts["trust_radius_min"]))
-        if nu_next is not None:
-            nu = nu_next
         # ------------------------------------------------------------ accept the step
         step = alpha if not soc_used else 1.0
         lam_g = lam_g + step * (res.y_g - lam_g)
@@ -368,6 +405,7 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         "solve_time": total - build_time,
         "kkt": kkt,
         "penalty": nu,
+        "qp_fallbacks": fallbacks,
     }
 
 
@@ -382,6 +420,7 @@ def _row(it, f, merit, alpha, nu, tau, res: QPResult, elastic, soc, timer: Timer
         "penalty": nu,
         "tau": tau,
         "qp_status": res.status,
+        "qp_fallback_from": res.fallback_from,
         "qp_iter": res.iterations,
         "elastic": elastic,
         "soc": soc,

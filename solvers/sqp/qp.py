@@ -42,6 +42,7 @@ class QPResult:
     iterations: int
     setup_time: float  # s: pattern mapping, setup or update, warm start
     solve_time: float  # s: inside the QP solver
+    fallback_from: str = ""  # status of the OSQP solve this result replaced ("" if none)
 
 
 def _ordered(rows: np.ndarray, cols: np.ndarray, shape: tuple[int, int]) -> tuple[sp.csc_matrix, np.ndarray]:
