@@ -20,7 +20,7 @@ import numpy as np
 
 SCALING_KNOTS = (10, 20, 40, 80, 160)
 SCALING_ITERS = 15
-RUN_CAP = 20.0  # s per head-to-head run
+RUN_CAP = 30.0  # s per head-to-head run
 
 
 def head_to_head(solvers=("sqp", "casadi-sqp"), cap: float = RUN_CAP) -> list[dict]:
