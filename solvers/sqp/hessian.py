@@ -98,8 +98,12 @@ class ConvexifiedHessian:
     of the pushing task: one per knot, <= 42 variables). A component of at most
     ``block_max`` variables is convexified exactly by eigenvalue modification,
     ``V diag(max(|w|, floor)) V'`` (batched ``eigh`` over all such blocks, padded to one size);
-    a larger component (collocation couples a whole trajectory) gets the inertia-tested
-    diagonal shift ``tau I`` of :class:`InertiaShift` on its own diagonal. The P pattern is
+    a larger component (collocation couples a whole trajectory) gets, with
+    ``large="gershgorin"``, the per-variable shift to diagonal dominance
+    ``delta_i = max(0, floor + sum_{j != i} |H_ij| - H_ii)`` (positive definite by
+    Gershgorin's theorem, and a row already dominant is untouched), or with ``large="shift"``
+    the inertia-tested uniform shift ``tau I`` of :class:`InertiaShift` (seed task, collocation:
+    tau rose to 1e3 within 7 iterations and the steps shrank to 3e-3). The P pattern is
     the union of the dense upper triangles of the small blocks, the large components'
     Hessian pattern and the diagonal, computed once.
     """

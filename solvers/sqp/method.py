@@ -7,9 +7,14 @@ For ``min f(x) s.t. lbg <= g(x) <= ubg, lbx <= x <= ubx`` (CasADi's NLP form) it
    (``hessian="exact"``), or a damped BFGS matrix (``hessian="bfgs"``).
 2. QP (``solvers.sqp.qp``): the step ``d`` and multipliers ``y`` of the linearised problem;
    the OSQP tolerance is tightened with the KKT residual, ``eps = clip(0.1 r, eps_min, eps_max)``.
+   An OSQP solve that does not end ``solved`` (ADMM stalls on these degenerate QPs) is
+   re-solved by Clarabel (``qp_fallback``; the trace records ``qp_fallback_from``).
    If the QP is infeasible, fails, or its multipliers exceed ``elastic_limit``, the elastic
    QP (l1-relaxed rows, weight rho = nu) is solved instead; it always has a solution.
-3. Penalty ``nu <- max(nu, penalty_margin * |y_g|_inf)`` (only increases, Nocedal & Wright 18.3).
+3. Penalty ``nu <- max(nu, penalty_margin * |y_g|_inf)`` (only increases, Nocedal & Wright 18.3);
+   in elastic mode by steering (Byrd, Nocedal & Waltz 2008): nu x10 (at most 3 times per
+   iteration) until the step removes a tenth of the linearised violation that the
+   feasibility QP shows removable.
 4. Line search on ``phi(x) = f(x) + nu |viol(g(x))|_1``: accept ``x + alpha d`` when
    ``phi(x + alpha d) <= phi(x) + armijo alpha D`` with ``D = grad f' d - nu (viol - viol_lin)``
    (the directional derivative's upper bound; ``viol_lin`` is the elastic slack, 0 otherwise).
@@ -22,7 +27,10 @@ For ``min f(x) s.t. lbg <= g(x) <= ubg, lbx <= x <= ubx`` (CasADi's NLP form) it
 Termination (``converged``): primal infeasibility ``<= tol_pr``, stationarity
 ``|grad f + J' lam_g + lam_x|_inf <= tol_du * s_d`` and multiplier complementarity
 ``<= tol_comp * s_d`` (``s_d`` is Ipopt's multiplier scaling, ``max(100, mean|lam|)/100``).
-Limits: ``max_iter`` and ``max_wall_time``.
+Or ``converged`` at an acceptable level (raw status says so): ``acceptable_iter``
+consecutive iterates with ``pr <= acceptable_pr``, ``du <= acceptable_du * s_d`` and
+``comp <= acceptable_comp * s_d`` (as Ipopt's acceptable termination; the validator still
+judges the point). Limits: ``max_iter`` and ``max_wall_time``.
 
 Trace per iteration: objective, merit, step length, penalty, tau, primal and dual residuals,
 complementarity, QP status / iterations / elastic flag, and times (s) of function evaluations,
@@ -228,7 +236,7 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         res = qp.solve(*args, elastic=elastic, rho=rho, eps=eps, warm=warm)
         timer.add("qp_setup", res.setup_time)
         timer.add("qp_solve", res.solve_time)
-        if fallback is not None and (res.status not in ("solved",) or not np.all(np.isfinite(res.d))):
+        if fallback is not None and (res.status != "solved" or not np.all(np.isfinite(res.d))):
             # ADMM stalls on these degenerate subproblems: an interior-point solve of the same QP
             fb = fallback.solve(*args, elastic=elastic, rho=rho, eps=eps)
             timer.add("qp_setup", fb.setup_time)
