@@ -218,7 +218,9 @@ def run(
             kappa = math.sqrt(kappa)
             sigma = math.sqrt(sigma * last_good) if last_good is not None else min(10 * sigma, 1e3)
     if sch.polish and last_good is not None and mpcc.npairs:
-        _polish(mpcc, backend, out, options, accept)
+        left = None if time_limit is None else time_limit - (time.perf_counter() - t_start)
+        if left is None or left > 0:  # the polish gets what is left of the time limit, no more
+            _polish(mpcc, backend, out, options if left is None else dict(options or {}) | {"max_wall_time": left}, accept)
     return out
 
 

@@ -174,3 +174,32 @@ def test_totals_count_results_per_backend_and_schedule():
     assert t.loc["ipopt", ["solved", "feasible", "failed"]].tolist() == [2, 0, 1]
     assert t.loc["slsqp", ["solved", "feasible", "failed"]].tolist() == [1, 1, 1]
     assert t.loc["ipopt", "time_s"] == 6.0 and t.index[0] == "ipopt"  # most solved first
+
+
+def test_polish_gets_only_what_is_left_of_the_time_limit():
+    """The polish's ``max_wall_time`` is the time left when it starts, not the last stage's budget;
+    with nothing left it is not run at all."""
+    import time
+
+    from study.schedules import run
+
+    ipopt = solvers.get("ipopt")
+    budgets: list[tuple[str, float]] = []
+
+    def slow(nlp, x0, p, **kw):
+        budgets.append((nlp.meta.get("scheme", ""), float(kw["options"]["max_wall_time"])))
+        time.sleep(0.3)
+        return ipopt.solve(nlp, x0, p, **kw)
+
+    solvers.REGISTRY["slow"] = BackendInfo("slow", slow, "test: 0.3 s per solve", True)
+    try:
+        mpcc = PROBLEMS["kth3"]()
+        out = run(mpcc, "slow", {"scheme": "scholtes", "max_stages": 1}, time_limit=5.0)
+        (_, stage_budget), (kind, polish_budget) = budgets
+        assert kind == "branch" and out.stages[-1].kind == "polish"
+        assert polish_budget <= stage_budget - 0.3  # the stage's 0.3 s were taken off
+        budgets.clear()
+        out = run(mpcc, "slow", {"scheme": "scholtes", "max_stages": 1}, time_limit=0.2)
+        assert len(budgets) == 1 and [s.kind for s in out.stages] == ["relax"]  # no time left: no polish
+    finally:
+        del solvers.REGISTRY["slow"]

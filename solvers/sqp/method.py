@@ -8,10 +8,15 @@ For ``min f(x) s.t. lbg <= g(x) <= ubg, lbx <= x <= ubx`` (CasADi's NLP form) it
 2. QP (``solvers.sqp.qp``): the step ``d`` and multipliers ``y`` of the linearised problem;
    the OSQP tolerance is tightened with the KKT residual, ``eps = clip(0.1 r, eps_min, eps_max)``.
    An OSQP solve that does not end ``solved`` (ADMM stalls on these degenerate QPs) is
-   re-solved by Clarabel (``qp_fallback``; the trace records ``qp_fallback_from``).
+   re-solved by Clarabel (``qp_fallback``; the trace records ``qp_fallback_from``). After
+   ``qp_stalls`` consecutive stalls of a QP variant (plain or elastic) the next ``qp_skip``
+   solves of it go to Clarabel directly (``qp_fallback_from = "skipped"``), then OSQP again.
    If the QP is infeasible, fails, or its multipliers exceed ``elastic_limit``, the elastic
    QP (l1-relaxed rows, weight rho = nu) is solved instead; it always has a solution.
-3. Penalty ``nu <- max(nu, penalty_margin * |y_g|_inf)`` (only increases, Nocedal & Wright 18.3);
+3. Penalty (``_penalty_update``): by default ``nu >= margin (grad f'd + d'Bd/2) / (0.9 |c|_1)``
+   (Nocedal & Wright 18.36), so the step descends the merit, and halved while that holds
+   (``"descent-decay"``); or monotone, from the step (``"descent"``) or from the QP
+   multipliers, ``nu >= margin |y_g|_inf`` (``"multipliers"``, N&W 18.3);
    in elastic mode by steering (Byrd, Nocedal & Waltz 2008): nu x10 (at most 3 times per
    iteration) until the step removes a tenth of the linearised violation that the
    feasibility QP shows removable.
@@ -22,7 +27,8 @@ For ``min f(x) s.t. lbg <= g(x) <= ubg, lbx <= x <= ubx`` (CasADi's NLP form) it
    rows' curvature at ``x + d``). If alpha falls below ``min_step`` the shift tau is raised
    (shorter, more conservative steps) at most ``max_line_search_failures`` times; then the
    run stops with ``raw_status="line search failed"``. No step is taken without the test.
-5. Multipliers ``lam <- lam + alpha (y - lam)``.
+5. Multipliers ``lam <- lam + alpha (y - lam)``, or the QP's ``y`` outright after a short step
+   when it fits the KKT conditions at the new point better (the blend lags behind ``y``).
 
 Termination (``converged``): primal infeasibility ``<= tol_pr``, stationarity
 ``|grad f + J' lam_g + lam_x|_inf <= tol_du * s_d`` and multiplier complementarity
@@ -66,6 +72,7 @@ DEFAULTS: dict[str, Any] = {
     "second_order_correction": True,
     "max_line_search_failures": 4,
     "penalty_init": 1.0,
+    "penalty_rule": "descent-decay",  # or "descent", "multipliers" (see _penalty_update)
     "penalty_margin": 1.5,
     "penalty_max": 1e12,
     "elastic_limit": 1e8,
@@ -81,12 +88,15 @@ DEFAULTS: dict[str, Any] = {
     "prox_max": 1e6,  # Hessian components up to this size are convexified by eigenvalue modification
     "osqp": {},  # extra OSQP settings
     "qp_fallback": "clarabel",  # re-solve an OSQP subproblem that ends max_iter / inaccurate / failed (None: off)
+    "qp_stalls": 2,  # after this many consecutive OSQP stalls of a QP variant (0: never) ...
+    "qp_skip": 5,  # ... the next this many solves of that variant go straight to the fallback
     "acceptable_iter": 10,  # stop ("acceptable level") after this many consecutive acceptable iterates
     "acceptable_pr": 1e-8,
     "acceptable_du": 1e-4,  # times s_d
     "acceptable_comp": 1e-6,  # times s_d
 }
 QP_OK = ("solved", "solved_inaccurate")
+PENALTY_RULES = ("descent-decay", "descent", "multipliers")
 
 
 @dataclass
@@ -149,6 +159,8 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         raise ValueError(f"sqp option hessian: {opts['hessian']!r} is not 'exact' or 'bfgs'")
     if opts["qp_fallback"] not in (None, "clarabel"):
         raise ValueError(f"sqp option qp_fallback: {opts['qp_fallback']!r} is not 'clarabel' or None")
+    if opts["penalty_rule"] not in PENALTY_RULES:
+        raise ValueError(f"sqp option penalty_rule: {opts['penalty_rule']!r} is not one of {PENALTY_RULES}")
     if opts["qp"] not in ("osqp", "clarabel", "cvxpy"):
         raise ValueError(f"sqp option qp: {opts['qp']!r} is not 'osqp', 'clarabel' or 'cvxpy'")
     t_start = time.perf_counter()
@@ -227,15 +239,27 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         return timed("eval", F.objective, xt, p), (timed("eval", F.constraints, xt, p) if m else np.zeros(0))
 
     fallbacks = 0
+    stalls = {False: 0, True: 0}  # consecutive OSQP stalls per variant (plain, elastic)
+    skips = {False: 0, True: 0}  # solves of a variant left to go straight to the fallback
 
     def solve_qp(p_data, lg, ug, elastic=False, eps=None, q=None, rho=None) -> QPResult:
         nonlocal fallbacks
         q = grad if q is None else q
         rho = nu if rho is None else rho
         args = (p_data, q, jac_data, lg, ug, np.maximum(nlp.lbx - x, -radius), np.minimum(nlp.ubx - x, radius))
-        res = qp.solve(*args, elastic=elastic, rho=rho, eps=eps, warm=warm)
-        timer.add("qp_setup", res.setup_time)
-        timer.add("qp_solve", res.solve_time)
+        if fallback is not None and skips[elastic] > 0:
+            # OSQP stalled on the last solves of this variant: go straight to the fallback and
+            # try OSQP again after ``qp_skip`` solves (each stall costs OSQP's max_iter ADMM steps)
+            skips[elastic] -= 1
+            res = QPResult("skipped", np.full(n, np.nan), np.zeros(m), np.zeros(n), 0.0, 0, 0.0, 0.0)
+        else:
+            res = qp.solve(*args, elastic=elastic, rho=rho, eps=eps, warm=warm)
+            timer.add("qp_setup", res.setup_time)
+            timer.add("qp_solve", res.solve_time)
+            if fallback is not None:
+                stalls[elastic] = stalls[elastic] + 1 if res.status != "solved" else 0
+                if stalls[elastic] >= int(opts["qp_stalls"]) > 0:
+                    skips[elastic], stalls[elastic] = int(opts["qp_skip"]), 0
         if fallback is not None and (res.status != "solved" or not np.all(np.isfinite(res.d))):
             # ADMM stalls on these degenerate subproblems: an interior-point solve of the same QP
             fb = fallback.solve(*args, elastic=elastic, rho=rho, eps=eps)
@@ -324,9 +348,9 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
             break
         d = res.d
         # ------------------------------------------------------------ penalty and merit
-        if m and not elastic:
-            nu = min(max(nu, opts["penalty_margin"] * float(np.max(np.abs(res.y_g), initial=0.0))), opts["penalty_max"])
         viol = _l1_violation(nlp, g)
+        if m and not elastic:
+            nu = min(_penalty_update(nu, opts, res, grad, d, p_data, pattern, viol), opts["penalty_max"])
         phi0 = f + nu * viol
         D = float(grad @ d) - nu * (viol - res.slack)
         # ------------------------------------------------------------ line search
@@ -373,10 +397,20 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
             radius = 2.0 * radius if alpha == 1.0 else max(alpha * step_inf, float(opts["trust_radius_min"]))
         # ------------------------------------------------------------ accept the step
         step = alpha if not soc_used else 1.0
-        lam_g = lam_g + step * (res.y_g - lam_g)
-        lam_x = lam_x + step * (res.y_x - lam_x)
         grad_new = timed("eval", F.gradient, xt, p)
         J_new = timed("eval", F.jacobian, xt, p) if m else None
+        # multipliers: the blend lam + alpha (y - lam), or the QP's y outright when that fits
+        # the KKT conditions at the new point better (after short steps the blend lags behind)
+        blend = (lam_g + step * (res.y_g - lam_g), lam_x + step * (res.y_x - lam_x))
+        if step < 1.0 and m:
+            k_blend = kkt_residuals(nlp, xt, grad_new, gt, J_new, *blend)
+            k_qp = kkt_residuals(nlp, xt, grad_new, gt, J_new, res.y_g, res.y_x)
+            better = max(k_qp.du / k_qp.scale, k_qp.comp / k_qp.scale) < max(
+                k_blend.du / k_blend.scale, k_blend.comp / k_blend.scale
+            )
+            lam_g, lam_x = (res.y_g.copy(), res.y_x.copy()) if better else blend
+        else:
+            lam_g, lam_x = blend
         if bfgs is not None:
             gl_new = grad_new + (J_new.T @ lam_g if m else 0.0)
             gl_old = grad + (J.T @ lam_g if m else 0.0)
@@ -415,6 +449,35 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         "penalty": nu,
         "qp_fallbacks": fallbacks,
     }
+
+
+def _penalty_update(nu, opts, res: QPResult, grad, d, p_data, pattern: Pattern, viol: float) -> float:
+    """The l1 penalty after a (non-elastic) QP step.
+
+    ``nu_y = margin |y_g|_inf`` from the QP multipliers (exactness of the l1 merit, N&W 18.3);
+    ``nu_d = margin (grad'd + d'Bd/2) / ((1 - 0.1) |c|_1)`` (N&W 18.36): with ``nu >= nu_d``
+    the step descends the merit, ``D <= -d'Bd/2 - 0.1 nu |c|_1``.
+
+    * ``"multipliers"``: ``nu <- max(nu, nu_y)`` (monotone);
+    * ``"descent"``: ``nu <- max(nu, nu_d)`` (monotone);
+    * ``"descent-decay"`` (default): ``nu <- max(nu_d, nu / 2, penalty_init)``. Near-degenerate
+      rows (relaxed complementarity, the friction links at rest) make the QP's ``y`` and
+      ``d'Bd`` spike for a few iterations; a monotone penalty then stays at 1e5 ... 1e8 and
+      every later step that trades objective for second-order violation fails the merit
+      test (measured on the hexagon scenario: the first stage stalled at objective 0.2099,
+      Ipopt's stage optimum is 0.1703). Halving the penalty while the step still descends
+      the merit lets it come back down.
+    """
+    rule = opts["penalty_rule"]
+    if rule == "multipliers":
+        return max(nu, opts["penalty_margin"] * float(np.max(np.abs(res.y_g), initial=0.0)))
+    nu_d = 0.0
+    if viol > 0.0:
+        dBd = float(d @ pattern.hess_times(p_data, d))
+        nu_d = opts["penalty_margin"] * max(float(grad @ d) + 0.5 * max(dBd, 0.0), 0.0) / (0.9 * viol)
+    if rule == "descent":
+        return max(nu, nu_d)
+    return max(nu_d, 0.5 * nu, float(opts["penalty_init"]))
 
 
 def _row(it, f, merit, alpha, nu, tau, res: QPResult, elastic, soc, timer: Timer, t_before: dict, t_it: float) -> dict:

@@ -73,6 +73,11 @@ class Pattern:
         self.A0, self.a_order = _ordered(ar, ac, (m + n, n))
         self.j_nnz = jac.nnz
 
+    def hess_times(self, p_data: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """``B d`` from P's CSC data (the upper triangle of the symmetric B)."""
+        U = sp.csc_matrix((p_data, self.P0.indices, self.P0.indptr), shape=self.P0.shape)
+        return U @ d + U.T @ d - U.diagonal() * d
+
     def p_values(self, entry_values: np.ndarray) -> np.ndarray:
         return entry_values[self.p_order]
 
