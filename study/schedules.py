@@ -220,7 +220,9 @@ def run(
     if sch.polish and last_good is not None and mpcc.npairs:
         left = None if time_limit is None else time_limit - (time.perf_counter() - t_start)
         if left is None or left > 0:  # the polish gets what is left of the time limit, no more
-            _polish(mpcc, backend, out, options if left is None else dict(options or {}) | {"max_wall_time": left}, accept)
+            _polish(
+                mpcc, backend, out, options if left is None else dict(options or {}) | {"max_wall_time": left}, accept
+            )
     return out
 
 

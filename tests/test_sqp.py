@@ -48,11 +48,13 @@ def test_rosenbrock(hessian):
     np.testing.assert_allclose(res.x, [1.0, 1.0], atol=1e-6)
 
 
+@pytest.mark.parametrize("globalization", ["merit", "filter"])
 @pytest.mark.parametrize("hessian", ["exact", "bfgs"])
 @pytest.mark.parametrize("qp", ["osqp", "clarabel"])
-def test_hs71_and_its_kkt_point(hessian, qp):
+def test_hs71_and_its_kkt_point(hessian, qp, globalization):
     nlp = hs71()
-    res = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={"hessian": hessian, "qp": qp})
+    opts = {"hessian": hessian, "qp": qp, "globalization": globalization}
+    res = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options=opts)
     assert res.status == "converged", res.raw_status
     assert res.objective == pytest.approx(17.0140173, rel=1e-7)
     np.testing.assert_allclose(res.x, [1.0, 4.7429994, 3.8211503, 1.3794082], atol=1e-5)
@@ -77,7 +79,8 @@ def test_equality_constrained_qp_in_one_step():
     np.testing.assert_allclose(res.lam_g, sol[3:], atol=1e-6)
 
 
-def test_infeasible_linearisation_recovers_through_the_elastic_qp():
+@pytest.mark.parametrize("globalization", ["merit", "filter"])
+def test_infeasible_linearisation_recovers_through_the_elastic_qp(globalization):
     # at (0, 0) the rows x2 - x1^2 = 0 and x2 + x1^2 - 2 = 0 linearise to d2 = 0 and d2 = 2
     x = ca.SX.sym("x", 2)
     nlp = NLP(
@@ -88,7 +91,7 @@ def test_infeasible_linearisation_recovers_through_the_elastic_qp():
         ubg=0,
         x0=[0.0, 0.0],
     )
-    res = get("sqp").solve(nlp, nlp.x0, nlp.p_value)
+    res = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={"globalization": globalization})
     assert res.trace[0]["elastic"] and res.trace[0]["qp_first"] == "primal_infeasible"
     assert res.status == "converged"
     np.testing.assert_allclose(res.x, [1.0, 1.0], atol=1e-7)
@@ -234,6 +237,13 @@ def test_osqp_failure_falls_back_to_clarabel_and_still_solves_hs71():
     res = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={"osqp": {"max_iter": 1}})  # ADMM cannot finish
     assert res.status == "converged"
     assert any(t.get("qp_fallback_from") == "max_iter" for t in res.trace[:-1])
+    # after two stalls in a row (qp_stalls) the next qp_skip solves skip OSQP, then OSQP is tried again
+    sources = [t.get("qp_fallback_from") for t in res.trace[:-1]]
+    assert sources[:2] == ["max_iter", "max_iter"] and sources[2] == "skipped"
+    once = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={"osqp": {"max_iter": 1}, "qp_skip": 1})
+    sources = [t.get("qp_fallback_from") for t in once.trace[:-1]]
+    assert "max_iter" in sources[sources.index("skipped") :]  # OSQP was tried again
+    assert once.status == "converged"
     np.testing.assert_allclose(res.objective, 17.0140173, rtol=1e-6)
     off = get("sqp").solve(
         nlp, nlp.x0, nlp.p_value, options={"osqp": {"max_iter": 1}, "qp_fallback": None, "max_iter": 30}
@@ -249,3 +259,27 @@ def test_acceptable_level_stops_a_run_whose_tolerances_cannot_be_met():
     np.testing.assert_allclose(res.objective, 17.0140173, rtol=1e-6)
     res_off = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options=strict | {"acceptable_iter": 0})
     assert res_off.status != "converged"  # without it the run ends at a limit or a failed line search
+
+
+@pytest.mark.parametrize("rule", ["descent-decay", "descent", "multipliers"])
+def test_penalty_rules_solve_hs71_and_descent_rules_give_descent_directions(rule):
+    """N&W (18.36): with nu >= (grad'd + d'Bd/2) / ((1 - 0.1) |c|_1) every QP step descends the
+    l1 merit (D < 0); the multiplier rule does not promise that, only exactness."""
+    nlp = hs71()
+    res = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={"penalty_rule": rule})
+    assert res.status == "converged", res.raw_status
+    assert res.objective == pytest.approx(17.0140173, rel=1e-7)
+    steps = [t for t in res.trace[:-1] if not t["elastic"] and t["viol1"] > 0]
+    assert steps
+    if rule != "multipliers":
+        assert all(t["dir_deriv"] < 0 for t in steps)
+    penalties = [t["penalty"] for t in res.trace[:-1]]
+    if rule != "descent-decay":
+        assert penalties == sorted(penalties)  # monotone rules never lower nu
+
+
+def test_penalty_rule_and_globalization_are_checked():
+    nlp = hs71()
+    for key, bad in (("penalty_rule", "powell"), ("globalization", "trust")):
+        with pytest.raises(ValueError, match=key):
+            get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={key: bad})

@@ -24,9 +24,13 @@ For ``min f(x) s.t. lbg <= g(x) <= ubg, lbx <= x <= ubx`` (CasADi's NLP form) it
    ``phi(x + alpha d) <= phi(x) + armijo alpha D`` with ``D = grad f' d - nu (viol - viol_lin)``
    (the directional derivative's upper bound; ``viol_lin`` is the elastic slack, 0 otherwise).
    A rejected full step first tries a second-order correction (the QP re-solved with the
-   rows' curvature at ``x + d``). If alpha falls below ``min_step`` the shift tau is raised
-   (shorter, more conservative steps) at most ``max_line_search_failures`` times; then the
+   rows' curvature at ``x + d``). If alpha falls below ``min_step``, the QP tolerance is cut
+   100x (an inexact QP step need not descend) and the proximal term raised (shorter steps),
+   at most ``max_line_search_failures`` times in a row; then the
    run stops with ``raw_status="line search failed"``. No step is taken without the test.
+   With ``globalization="filter"`` the trial points are tested by the Waechter-Biegler filter
+   instead (``StepTest``); when the filter rejects every step length, the same step is
+   searched with the merit test and the filter is reset.
 5. Multipliers ``lam <- lam + alpha (y - lam)``, or the QP's ``y`` outright after a short step
    when it fits the KKT conditions at the new point better (the blend lags behind ``y``).
 
@@ -64,6 +68,7 @@ DEFAULTS: dict[str, Any] = {
     "tol_comp": 1e-8,
     "hessian": "exact",  # or "bfgs"
     "qp": "osqp",  # or "cvxpy"
+    "globalization": "merit",  # "merit" (l1 merit, Armijo) or "filter" (Waechter-Biegler filter; merit as fallback)
     "armijo": 1e-4,
     "backtrack": 0.5,
     "min_step": 1e-8,
@@ -96,6 +101,7 @@ DEFAULTS: dict[str, Any] = {
     "acceptable_comp": 1e-6,  # times s_d
 }
 QP_OK = ("solved", "solved_inaccurate")
+GAMMA_TH, GAMMA_F = 1e-5, 1e-5  # filter margins (Waechter & Biegler 2006)
 PENALTY_RULES = ("descent-decay", "descent", "multipliers")
 
 
@@ -141,6 +147,46 @@ def _l1_violation(nlp: NLP, g: np.ndarray) -> float:
     return float(np.sum(np.maximum(nlp.lbg - g, 0)) + np.sum(np.maximum(g - nlp.ubg, 0)))
 
 
+@dataclass
+class StepTest:
+    """Acceptance of a trial point (objective ``ft``, l1 violation ``th``) at step length ``alpha``.
+
+    ``"merit"``: Armijo on ``phi = f + nu |viol|_1`` with the directional derivative bound D.
+    ``"filter"`` (Waechter & Biegler 2006): the point must not be dominated by a filter entry
+    (``th > (1 - g) th_j`` and ``ft > f_j - g th_j``); if the switching condition
+    ``alpha (-grad'd)^2.3 > th_k^1.1`` holds and ``th_k <= theta_min``, Armijo on f (f-type step),
+    else a sufficient decrease of th or f against the current point (h-type: the caller adds
+    ``((1 - g) th_k, f_k - g th_k)`` to the filter). Returns ``(accepted, h_type)``.
+    """
+
+    f: float
+    viol: float
+    gd: float  # grad f' d
+    phi0: float
+    D: float
+    nu: float
+    armijo: float
+    filt: list
+    theta_max: float
+    theta_min: float
+
+    def __call__(self, mode: str, ft: float, th: float, alpha: float) -> tuple[bool, bool]:
+        if not (np.isfinite(ft) and np.isfinite(th)):
+            return False, False
+        if mode == "merit":
+            phit = ft + self.nu * th
+            return phit <= self.phi0 + self.armijo * alpha * min(self.D, 0.0) and (
+                self.D < 0 or phit < self.phi0
+            ), False
+        g = GAMMA_TH
+        if th > self.theta_max or any(th > (1 - g) * tj and ft > fj - GAMMA_F * tj for tj, fj in self.filt):
+            return False, False
+        switching = self.gd < 0 and alpha * (-self.gd) ** 2.3 > self.viol**1.1
+        if switching and self.viol <= self.theta_min:
+            return ft <= self.f + self.armijo * alpha * self.gd, False
+        return th <= (1 - g) * self.viol or ft <= self.f - GAMMA_F * self.viol, True
+
+
 class Timer:
     def __init__(self) -> None:
         self.t: dict[str, float] = {"eval": 0.0, "convexify": 0.0, "qp_setup": 0.0, "qp_solve": 0.0}
@@ -161,6 +207,8 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         raise ValueError(f"sqp option qp_fallback: {opts['qp_fallback']!r} is not 'clarabel' or None")
     if opts["penalty_rule"] not in PENALTY_RULES:
         raise ValueError(f"sqp option penalty_rule: {opts['penalty_rule']!r} is not one of {PENALTY_RULES}")
+    if opts["globalization"] not in ("merit", "filter"):
+        raise ValueError(f"sqp option globalization: {opts['globalization']!r} is not 'merit' or 'filter'")
     if opts["qp"] not in ("osqp", "clarabel", "cvxpy"):
         raise ValueError(f"sqp option qp: {opts['qp']!r} is not 'osqp', 'clarabel' or 'cvxpy'")
     t_start = time.perf_counter()
@@ -229,6 +277,11 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
     radius = float(opts["trust_radius"])
     prox = float(opts["prox_init"])  # proximal term mu I (Levenberg-Marquardt): adapted by the line search
     ls_failures = 0
+    filt: list[tuple[float, float]] = []  # filter entries (violation, objective)
+    theta0 = _l1_violation(nlp, g) if m else 0.0
+    theta_max, theta_min = 1e4 * max(1.0, theta0), 1e-4 * max(1.0, theta0)
+    merit_fallbacks = 0
+    eps_scale = 1.0  # QP tolerance factor: /100 after a failed line search, back x10 per full step
     warm = None
     trace: list[dict[str, float]] = []
     status, raw = "max_iter", "iteration limit"
@@ -247,28 +300,35 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         q = grad if q is None else q
         rho = nu if rho is None else rho
         args = (p_data, q, jac_data, lg, ug, np.maximum(nlp.lbx - x, -radius), np.minimum(nlp.ubx - x, radius))
+
+        def run_fallback(from_status: str) -> QPResult | None:
+            nonlocal fallbacks
+            fb = fallback.solve(*args, elastic=elastic, rho=rho, eps=eps)
+            timer.add("qp_setup", fb.setup_time)
+            timer.add("qp_solve", fb.solve_time)
+            if fb.status in QP_OK + ("primal_infeasible",) and np.all(np.isfinite(fb.d)):
+                fallbacks += 1
+                fb.fallback_from = from_status
+                return fb
+            return None
+
+        res = None
         if fallback is not None and skips[elastic] > 0:
             # OSQP stalled on the last solves of this variant: go straight to the fallback and
             # try OSQP again after ``qp_skip`` solves (each stall costs OSQP's max_iter ADMM steps)
             skips[elastic] -= 1
-            res = QPResult("skipped", np.full(n, np.nan), np.zeros(m), np.zeros(n), 0.0, 0, 0.0, 0.0)
-        else:
+            res = run_fallback("skipped")
+        if res is None:
             res = qp.solve(*args, elastic=elastic, rho=rho, eps=eps, warm=warm)
             timer.add("qp_setup", res.setup_time)
             timer.add("qp_solve", res.solve_time)
+            ok = res.status == "solved" and np.all(np.isfinite(res.d))
             if fallback is not None:
-                stalls[elastic] = stalls[elastic] + 1 if res.status != "solved" else 0
+                stalls[elastic] = 0 if ok else stalls[elastic] + 1
                 if stalls[elastic] >= int(opts["qp_stalls"]) > 0:
                     skips[elastic], stalls[elastic] = int(opts["qp_skip"]), 0
-        if fallback is not None and (res.status != "solved" or not np.all(np.isfinite(res.d))):
-            # ADMM stalls on these degenerate subproblems: an interior-point solve of the same QP
-            fb = fallback.solve(*args, elastic=elastic, rho=rho, eps=eps)
-            timer.add("qp_setup", fb.setup_time)
-            timer.add("qp_solve", fb.solve_time)
-            if fb.status in QP_OK + ("primal_infeasible",):
-                fallbacks += 1
-                fb.fallback_from = res.status
-                res = fb
+                if not ok:  # ADMM stalls on these degenerate subproblems: an interior-point solve
+                    res = run_fallback(res.status) or res
         if isinstance(model, AugmentedHessian) and np.all(np.isfinite(res.d)):
             res.y_g, res.y_x = model.true_multipliers(res.y_g, res.y_x, J @ res.d if m else np.zeros(0), res.d)
         return res
@@ -321,7 +381,7 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
             status, raw = "error", f"convexification failed: {exc}"
             break
         # ------------------------------------------------------------ QP subproblem
-        eps = float(np.clip(0.1 * max(kkt.pr, kkt.du), opts["qp_eps_min"], opts["qp_eps_max"]))
+        eps = float(np.clip(0.1 * max(kkt.pr, kkt.du) * eps_scale, opts["qp_eps_min"], opts["qp_eps_max"]))
         lg, ug = nlp.lbg - g, nlp.ubg - g
         res = solve_qp(p_data, lg, ug, eps=eps)
         elastic = False
@@ -349,31 +409,45 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         d = res.d
         # ------------------------------------------------------------ penalty and merit
         viol = _l1_violation(nlp, g)
+        nu_merit = nu
         if m and not elastic:
-            nu = min(_penalty_update(nu, opts, res, grad, d, p_data, pattern, viol), opts["penalty_max"])
-        phi0 = f + nu * viol
-        D = float(grad @ d) - nu * (viol - res.slack)
+            nu_merit = min(_penalty_update(nu, opts, res, grad, d, p_data, pattern, viol), opts["penalty_max"])
+            if opts["globalization"] == "merit":
+                nu = nu_merit  # with the filter, nu is only the elastic QP's weight (and steering's)
+        phi0 = f + nu_merit * viol
+        D = float(grad @ d) - nu_merit * (viol - res.slack)
         # ------------------------------------------------------------ line search
-        alpha, accepted, soc_used = 1.0, False, False
+        check = StepTest(f, viol, float(grad @ d), phi0, D, nu_merit, float(opts["armijo"]), filt, theta_max, theta_min)
+        accepted, soc_used, h_type = False, False, False
         xt = ft = gt = None
-        while alpha >= opts["min_step"]:
-            xt = np.clip(x + alpha * d, nlp.lbx, nlp.ubx)
-            ft, gt = eval_fg(xt)
-            phit = ft + nu * _l1_violation(nlp, gt) if np.isfinite(ft) and np.all(np.isfinite(gt)) else math.inf
-            if phit <= phi0 + opts["armijo"] * alpha * min(D, 0.0) and (D < 0 or phit < phi0):
-                accepted = True
+        for mode in ("filter", "merit") if opts["globalization"] == "filter" else ("merit",):
+            alpha = 1.0
+            while alpha >= opts["min_step"]:
+                xt = np.clip(x + alpha * d, nlp.lbx, nlp.ubx)
+                ft, gt = eval_fg(xt)
+                accepted, h_type = check(
+                    mode, ft, _l1_violation(nlp, gt) if np.all(np.isfinite(gt)) else math.inf, alpha
+                )
+                if accepted:
+                    break
+                if alpha == 1.0 and opts["second_order_correction"] and m and np.isfinite(ft):
+                    corr = gt - g - (J @ d)  # curvature of the rows along d
+                    rs = solve_qp(p_data, lg - corr, ug - corr, elastic=elastic, eps=eps)
+                    if rs.status in QP_OK and np.all(np.isfinite(rs.d)):
+                        xs = np.clip(x + rs.d, nlp.lbx, nlp.ubx)
+                        fs, gs = eval_fg(xs)
+                        ok, h_s = check(mode, fs, _l1_violation(nlp, gs) if np.all(np.isfinite(gs)) else math.inf, 1.0)
+                        if ok:
+                            xt, ft, gt, d, accepted, soc_used, h_type = xs, fs, gs, rs.d, True, True, h_s
+                            break
+                alpha *= opts["backtrack"]
+            if accepted:
                 break
-            if alpha == 1.0 and opts["second_order_correction"] and m and np.isfinite(phit):
-                corr = gt - g - (J @ d)  # curvature of the rows along d
-                rs = solve_qp(p_data, lg - corr, ug - corr, elastic=elastic, eps=eps)
-                if rs.status in QP_OK and np.all(np.isfinite(rs.d)):
-                    xs = np.clip(x + rs.d, nlp.lbx, nlp.ubx)
-                    fs, gs = eval_fg(xs)
-                    phis = fs + nu * _l1_violation(nlp, gs) if np.isfinite(fs) else math.inf
-                    if phis <= phi0 + opts["armijo"] * min(D, 0.0) and (D < 0 or phis < phi0):
-                        xt, ft, gt, d, accepted, soc_used = xs, fs, gs, rs.d, True, True
-                        break
-            alpha *= opts["backtrack"]
+            if mode == "filter":
+                filt.clear()  # the filter blocked every step: fall back to the merit test, reset it
+                merit_fallbacks += 1
+        if accepted and h_type:
+            filt.append(((1 - GAMMA_TH) * viol, f - GAMMA_F * viol))
         if not accepted:
             ls_failures += 1
             trace.append(
@@ -388,10 +462,15 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
             if ls_failures > int(opts["max_line_search_failures"]):
                 status, raw = "error", "line search failed"
                 break
-            prox = min(max(100 * prox, 10 * tau, 1e-4), float(opts["prox_max"]))  # shorter, safer steps
+            # an inexact QP step need not descend: solve the next QPs 100x more accurately; and
+            # take shorter, safer steps
+            eps_scale = max(eps_scale / 100, 1e-8)
+            prox = min(max(100 * prox, 10 * tau, 1e-4), float(opts["prox_max"]))
             continue
+        ls_failures = 0  # the limit counts consecutive failures
         # a full step lets the model be trusted more, a backtracked one less
         prox = max(prox / 10, float(opts["prox_min"])) if alpha == 1.0 else min(10 * prox, float(opts["prox_max"]))
+        eps_scale = min(10 * eps_scale, 1.0) if alpha == 1.0 else eps_scale
         if np.isfinite(radius):  # l_inf trust region: grow after a full step, shrink to the accepted one
             step_inf = float(np.max(np.abs(d), initial=0.0))
             radius = 2.0 * radius if alpha == 1.0 else max(alpha * step_inf, float(opts["trust_radius_min"]))
@@ -448,6 +527,7 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         "kkt": kkt,
         "penalty": nu,
         "qp_fallbacks": fallbacks,
+        "merit_fallbacks": merit_fallbacks,
     }
 
 
