@@ -150,21 +150,23 @@ def sqp_section() -> list[str]:
     """Our SQP against CasADi sqpmethod + OSQP, and its per-iteration breakdown and scaling."""
     import pandas as pd
 
-    from study.bench_sqp import RUN_CAP, head_to_head, iteration_scaling
+    from study.bench_sqp import PUSH_CAP, RUN_CAP, SCALING_VARIANTS, head_to_head, iteration_scaling
     from study.tables import sgm
 
     lines = ["", "## Our SQP (solvers/sqp) against CasADi sqpmethod + OSQP", ""]
     df = pd.DataFrame(head_to_head())
-    df["charged"] = df.wall_time.where(df.success, RUN_CAP)
-    summ = df.groupby(["solver", "family"]).agg(solved=("success", "sum"), runs=("success", "size")).reset_index()
-    g = {s: sgm(d.charged) for s, d in df.groupby("solver")}
+    df["charged"] = df.wall_time.where(df.success, df["cap"])
+    summ = df.groupby(["family", "solver"]).agg(solved=("success", "sum"), runs=("success", "size")).reset_index()
+    duel = df[df.solver.isin(["sqp", "casadi-sqp"])]
+    g = {s: sgm(d.charged) for s, d in duel.groupby("solver")}
     lines += [
-        f"MacMPEC subset (scholtes, sigma0 = 1) and the shipped scenarios (Euler, scholtes), cap {RUN_CAP:g} s per run; "
-        "solved = validated (MacMPEC: at the best known value):",
+        f"MacMPEC subset (scholtes, sigma0 = 1; cap {RUN_CAP:g} s per run) and the shipped scenarios "
+        f"(Euler, scholtes; cap {PUSH_CAP:g} s per run, Ipopt alongside); solved = validated "
+        "(MacMPEC: at the best known value):",
         "",
         *_table(summ.to_dict("records")),
         "",
-        "- shifted geometric mean of time (failures charged the cap): "
+        "- shifted geometric mean of time over both families, sqp and casadi-sqp (failures charged the cap): "
         + ", ".join(f"{s} {v:.3g} s" for s, v in g.items())
         + (
             f"; ratio sqp / casadi-sqp = **{g['sqp'] / g['casadi-sqp']:.2f}**."
@@ -172,34 +174,43 @@ def sqp_section() -> list[str]:
             else "."
         ),
         "",
-    ]
-    rows = iteration_scaling()
-    ok = [r for r in rows if "s_per_iter" in r]
-    lines += [
-        "One scholtes stage of the seed task from the start point, 15 SQP iterations, fresh process per N; "
-        "shares of the loop time per iteration:",
+        "Per run (pushing):",
         "",
-        *_table(rows),
+        *_table(
+            df[df.family == "pushing"][["problem", "solver", "success", "wall_time", "iterations"]].to_dict("records")
+        ),
         "",
     ]
-    if len(ok) >= 2:
-        n = np.array([r["knots"] for r in ok], float)
-        k = np.polyfit(np.log(n), np.log([r["s_per_iter"] for r in ok]), 1)[0]
-        lines.append(f"- time per SQP iteration grows as N^{k:.2f} over N = {[int(v) for v in n]}.")
-        big = [r for r in ok if r["knots"] >= 40]
-        if big:
-            lines.append(
-                "- Python overhead share at N >= 40: "
-                + ", ".join(f"N={r['knots']}: {100 * r['overhead_share']:.1f}%" for r in big)
-                + "."
-            )
-        _scaling_plot(ok)
-        lines.append("")
-        lines.append("![SQP time per iteration against N](figures/sqp_scaling.png)")
+    for variant in SCALING_VARIANTS:
+        rows = iteration_scaling(variant=variant)
+        ok = [r for r in rows if "s_per_iter" in r]
+        lines += [
+            f"One scholtes stage of the seed task from the start point, 15 SQP iterations, fresh process per N, "
+            f"configuration `{variant}` ({SCALING_VARIANTS[variant] or 'package defaults'}); shares of the loop time "
+            "per iteration:",
+            "",
+            *_table(rows),
+            "",
+        ]
+        if len(ok) >= 2:
+            n = np.array([r["knots"] for r in ok], float)
+            k = np.polyfit(np.log(n), np.log([r["s_per_iter"] for r in ok]), 1)[0]
+            lines.append(f"- `{variant}`: time per SQP iteration grows as N^{k:.2f} over N = {[int(v) for v in n]}.")
+            big = [r for r in ok if r["knots"] >= 40]
+            if big:
+                lines.append(
+                    f"- `{variant}`: Python overhead share at N >= 40: "
+                    + ", ".join(f"N={r['knots']}: {100 * r['overhead_share']:.1f}%" for r in big)
+                    + "."
+                )
+            _scaling_plot(ok, variant)
+            lines.append("")
+            lines.append(f"![SQP time per iteration against N, {variant}](figures/sqp_scaling_{variant}.png)")
+            lines.append("")
     return lines
 
 
-def _scaling_plot(rows: list[dict]) -> None:
+def _scaling_plot(rows: list[dict], variant: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -213,10 +224,11 @@ def _scaling_plot(rows: list[dict]) -> None:
         ax.loglog(n, y, "o-", label=f"{label} (slope {k:.2f})")
     ax.set_xlabel("knots N")
     ax.set_ylabel("s per SQP iteration")
+    ax.set_title(f"SQP, {variant}", fontsize=9)
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     Path("results/figures").mkdir(parents=True, exist_ok=True)
-    fig.savefig("results/figures/sqp_scaling.png", dpi=110, bbox_inches="tight")
+    fig.savefig(f"results/figures/sqp_scaling_{variant}.png", dpi=110, bbox_inches="tight")
     plt.close(fig)
 
 

@@ -1,12 +1,15 @@
 """SQP benchmarks (part of ``make bench``): our SQP against CasADi's sqpmethod + OSQP, the time
 breakdown per iteration, and time per iteration against N.
 
-* Head to head: the MacMPEC subset and the shipped scenarios (Euler, N from the scenario),
-  scholtes schedule (sigma0 = 1 on MacMPEC, the package default on pushing), each run capped;
-  success is the validator's; the shifted geometric mean of time charges a failure its cap.
+* Head to head: the MacMPEC subset (cap ``RUN_CAP``) and the shipped scenarios (Euler, N from
+  the scenario, cap ``PUSH_CAP``; Ipopt too, for the success-rate comparison), scholtes
+  schedule (sigma0 = 1 on MacMPEC, the package default on pushing); success is the
+  validator's; the shifted geometric mean of time charges a failure its cap.
 * Breakdown and scaling: one relaxation stage of the seed task from the start point, a fixed
   number of SQP iterations, N = 10 ... 160, each in a fresh process; the time split into
   function evaluation, convexification, QP set-up/update, QP solve and the rest (Python).
+  Twice: the default configuration, and OSQP alone (``qp_fallback=None``), because the
+  Clarabel re-solves make an iteration's cost depend on how many OSQP solves stall.
 """
 
 from __future__ import annotations
@@ -20,10 +23,13 @@ import numpy as np
 
 SCALING_KNOTS = (10, 20, 40, 80, 160)
 SCALING_ITERS = 15
-RUN_CAP = 30.0  # s per head-to-head run
+RUN_CAP = 30.0  # s per MacMPEC head-to-head run
+PUSH_CAP = 120.0  # s per pushing head-to-head run
+PUSH_PEERS = ("ipopt",)  # solved the shipped scenarios for the success-rate comparison
+SCALING_VARIANTS = {"default": {}, "osqp-only": {"qp_fallback": None}}
 
 
-def head_to_head(solvers=("sqp", "casadi-sqp"), cap: float = RUN_CAP) -> list[dict]:
+def head_to_head(solvers=("sqp", "casadi-sqp"), cap: float = RUN_CAP, push_cap: float = PUSH_CAP) -> list[dict]:
     from problems import shipped_names
     from problems.macmpec import PROBLEMS, classify
     from study.api import solve
@@ -41,11 +47,12 @@ def head_to_head(solvers=("sqp", "casadi-sqp"), cap: float = RUN_CAP) -> list[di
                     "success": classify(mpcc, rec.x, rec.objective, rec.success) == "solved",
                     "wall_time": rec.wall_time,
                     "iterations": rec.iterations,
+                    "cap": cap,
                 }
             )
     for name in shipped_names():
-        for s in solvers:
-            rec = solve(name, solver=s, schedule="scholtes", time_limit=cap, with_fidelity=False)
+        for s in (*solvers, *PUSH_PEERS):
+            rec = solve(name, solver=s, schedule="scholtes", time_limit=push_cap, with_fidelity=False)
             rows.append(
                 {
                     "family": "pushing",
@@ -54,13 +61,14 @@ def head_to_head(solvers=("sqp", "casadi-sqp"), cap: float = RUN_CAP) -> list[di
                     "success": rec.success,
                     "wall_time": rec.wall_time,
                     "iterations": rec.iterations,
+                    "cap": push_cap,
                 }
             )
         print(name, flush=True)
     return rows
 
 
-def _iteration_case(knots: int, iters: int) -> dict:
+def _iteration_case(knots: int, iters: int, variant: str = "default") -> dict:
     from problems import build_pushing, load_scenario
     from solvers.sqp.method import sqp
     from study.relaxation import relax
@@ -70,35 +78,40 @@ def _iteration_case(knots: int, iters: int) -> dict:
     nlp = relax(mpcc, "scholtes")
     nlp.functions  # noqa: B018 - compile outside the timing
     build = time.perf_counter() - t0
-    out = sqp(nlp, nlp.x0, np.r_[mpcc.p_value, 1e-2], options={"max_iter": iters, "max_wall_time": 900})
+    opts = {"max_iter": iters, "max_wall_time": 900} | SCALING_VARIANTS[variant]
+    out = sqp(nlp, nlp.x0, np.r_[mpcc.p_value, 1e-2], options=opts)
     t = out["timings"]
     it = max(out["iterations"], 1)
     loop = t["total"] - t["build"]
-    row = {"knots": knots, "variables": nlp.nx, "constraints": nlp.ng, "iterations": out["iterations"]}
+    row = {"variant": variant, "knots": knots, "variables": nlp.nx, "constraints": nlp.ng}
+    row["iterations"] = out["iterations"]
     row |= {"s_per_iter": loop / it, "compile_s": build, "setup_s": t["build"]}
     for k in ("eval", "convexify", "qp_setup", "qp_solve", "overhead"):
         row[f"{k}_share"] = t[k] / loop if loop > 0 else float("nan")
     row["overhead_s_per_iter"] = t["overhead"] / it
     row["qp_iters_per_iter"] = float(np.mean([r["qp_iter"] for r in out["trace"]])) if out["trace"] else 0.0
+    row["fallbacks"] = out["qp_fallbacks"]
     return row
 
 
-def iteration_scaling(knots=SCALING_KNOTS, iters: int = SCALING_ITERS, timeout: float = 1500) -> list[dict]:
+def iteration_scaling(
+    knots=SCALING_KNOTS, iters: int = SCALING_ITERS, timeout: float = 1500, variant: str = "default"
+) -> list[dict]:
     rows = []
     for n in knots:
-        cmd = [sys.executable, "-m", "study.bench_sqp", str(n), str(iters)]
+        cmd = [sys.executable, "-m", "study.bench_sqp", str(n), str(iters), variant]
         try:
             p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
             rows.append(
                 json.loads(p.stdout.strip().splitlines()[-1])
                 if p.returncode == 0
-                else {"knots": n, "error": p.stderr[-200:]}
+                else {"variant": variant, "knots": n, "error": p.stderr[-200:]}
             )
         except subprocess.TimeoutExpired:
-            rows.append({"knots": n, "error": f"timeout > {timeout:g} s"})
+            rows.append({"variant": variant, "knots": n, "error": f"timeout > {timeout:g} s"})
         print(rows[-1], flush=True)
     return rows
 
 
 if __name__ == "__main__":
-    print(json.dumps(_iteration_case(int(sys.argv[1]), int(sys.argv[2]))))
+    print(json.dumps(_iteration_case(int(sys.argv[1]), int(sys.argv[2]), *sys.argv[3:4])))
