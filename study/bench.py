@@ -196,6 +196,13 @@ def sqp_section() -> list[str]:
             n = np.array([r["knots"] for r in ok], float)
             k = np.polyfit(np.log(n), np.log([r["s_per_iter"] for r in ok]), 1)[0]
             lines.append(f"- `{variant}`: time per SQP iteration grows as N^{k:.2f} over N = {[int(v) for v in n]}.")
+            per = np.array([r.get("qp_solve_s_per_qp_iter", np.nan) for r in ok], float)
+            if np.all(np.isfinite(per)) and np.all(per > 0) and not any(r.get("fallbacks") for r in ok):
+                kq = np.polyfit(np.log(n), np.log(per), 1)[0]
+                lines.append(
+                    f"- `{variant}`: QP solve time per QP-solver iteration grows as N^{kq:.2f} "
+                    "(the linear-algebra cost, apart from how many ADMM iterations each QP needs)."
+                )
             big = [r for r in ok if r["knots"] >= 40]
             if big:
                 lines.append(

@@ -91,6 +91,10 @@ def _iteration_case(knots: int, iters: int, variant: str = "default") -> dict:
     row["overhead_s_per_iter"] = t["overhead"] / it
     row["qp_iters_per_iter"] = float(np.mean([r["qp_iter"] for r in out["trace"]])) if out["trace"] else 0.0
     row["fallbacks"] = out["qp_fallbacks"]
+    # the QP solve time per ADMM (or interior-point) iteration: the cost of the linear algebra,
+    # apart from how many iterations a QP of this conditioning needs
+    qp_iters = sum(r["qp_iter"] for r in out["trace"])
+    row["qp_solve_s_per_qp_iter"] = t["qp_solve"] / qp_iters if qp_iters else float("nan")
     return row
 
 
