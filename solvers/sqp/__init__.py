@@ -1,8 +1,10 @@
 """``sqp``: the hand-written sparse SQP (``solvers.sqp.method``) behind the uniform backend signature.
 
 Options (``DEFAULTS`` in ``solvers.sqp.method``): ``hessian = "exact" | "bfgs"``,
-``qp = "osqp" | "cvxpy"``, tolerances ``tol_pr, tol_du, tol_comp``, limits ``max_iter``,
-``max_wall_time`` (s), line-search and penalty parameters, extra ``osqp`` settings.
+``qp = "osqp" | "clarabel" | "cvxpy"``, tolerances ``tol_pr, tol_du, tol_comp``, limits ``max_iter``,
+``max_wall_time`` (s), ``penalty_rule = "descent-decay" | "descent" | "multipliers"``,
+``globalization = "merit" | "filter"``, the OSQP stall rule ``qp_stalls, qp_skip`` and the
+``qp_fallback`` (Clarabel), line-search parameters, extra ``osqp`` settings.
 """
 
 from __future__ import annotations

@@ -67,7 +67,7 @@ DEFAULTS: dict[str, Any] = {
     "tol_du": 1e-6,
     "tol_comp": 1e-8,
     "hessian": "exact",  # or "bfgs"
-    "qp": "osqp",  # or "cvxpy"
+    "qp": "osqp",  # or "clarabel", "cvxpy"
     "globalization": "merit",  # "merit" (l1 merit, Armijo) or "filter" (Waechter-Biegler filter; merit as fallback)
     "armijo": 1e-4,
     "backtrack": 0.5,
