@@ -182,38 +182,44 @@ def sqp_section() -> list[str]:
         "",
     ]
     for variant in SCALING_VARIANTS:
-        rows = iteration_scaling(variant=variant)
-        ok = [r for r in rows if "s_per_iter" in r]
-        lines += [
-            f"One scholtes stage of the seed task from the start point, 15 SQP iterations, fresh process per N, "
-            f"configuration `{variant}` ({SCALING_VARIANTS[variant] or 'package defaults'}); shares of the loop time "
-            "per iteration:",
-            "",
-            *_table(rows),
-            "",
-        ]
-        if len(ok) >= 2:
-            n = np.array([r["knots"] for r in ok], float)
-            k = np.polyfit(np.log(n), np.log([r["s_per_iter"] for r in ok]), 1)[0]
-            lines.append(f"- `{variant}`: time per SQP iteration grows as N^{k:.2f} over N = {[int(v) for v in n]}.")
-            per = np.array([r.get("qp_solve_s_per_qp_iter", np.nan) for r in ok], float)
-            if np.all(np.isfinite(per)) and np.all(per > 0) and not any(r.get("fallbacks") for r in ok):
-                kq = np.polyfit(np.log(n), np.log(per), 1)[0]
-                lines.append(
-                    f"- `{variant}`: QP solve time per QP-solver iteration grows as N^{kq:.2f} "
-                    "(the linear-algebra cost, apart from how many ADMM iterations each QP needs)."
-                )
-            big = [r for r in ok if r["knots"] >= 40]
-            if big:
-                lines.append(
-                    f"- `{variant}`: Python overhead share at N >= 40: "
-                    + ", ".join(f"N={r['knots']}: {100 * r['overhead_share']:.1f}%" for r in big)
-                    + "."
-                )
-            _scaling_plot(ok, variant)
-            lines.append("")
-            lines.append(f"![SQP time per iteration against N, {variant}](figures/sqp_scaling_{variant}.png)")
-            lines.append("")
+        lines += scaling_lines(variant, SCALING_VARIANTS[variant], iteration_scaling(variant=variant))
+    return lines
+
+
+def scaling_lines(variant: str, options: dict, rows: list[dict], plot: bool = True) -> list[str]:
+    """The report lines of one scaling run: the table, the fitted slopes (least squares on the
+    logs) of the time per SQP iteration and, without Clarabel re-solves, of the QP time per
+    QP-solver iteration, and the Python overhead share at N >= 40."""
+    ok = [r for r in rows if "s_per_iter" in r]
+    lines = [
+        f"One scholtes stage of the seed task from the start point, 15 SQP iterations, fresh process per N, "
+        f"configuration `{variant}` ({options or 'package defaults'}); shares of the loop time per iteration:",
+        "",
+        *_table(rows),
+        "",
+    ]
+    if len(ok) < 2:
+        return lines
+    n = np.array([r["knots"] for r in ok], float)
+    k = np.polyfit(np.log(n), np.log([r["s_per_iter"] for r in ok]), 1)[0]
+    lines.append(f"- `{variant}`: time per SQP iteration grows as N^{k:.2f} over N = {[int(v) for v in n]}.")
+    per = np.array([r.get("qp_solve_s_per_qp_iter", np.nan) for r in ok], float)
+    if np.all(np.isfinite(per)) and np.all(per > 0) and not any(r.get("fallbacks") for r in ok):
+        kq = np.polyfit(np.log(n), np.log(per), 1)[0]
+        lines.append(
+            f"- `{variant}`: QP solve time per QP-solver iteration grows as N^{kq:.2f} "
+            "(the linear-algebra cost, apart from how many ADMM iterations each QP needs)."
+        )
+    big = [r for r in ok if r["knots"] >= 40]
+    if big:
+        lines.append(
+            f"- `{variant}`: Python overhead share at N >= 40: "
+            + ", ".join(f"N={r['knots']}: {100 * r['overhead_share']:.1f}%" for r in big)
+            + "."
+        )
+    if plot:
+        _scaling_plot(ok, variant)
+        lines += ["", f"![SQP time per iteration against N, {variant}](figures/sqp_scaling_{variant}.png)", ""]
     return lines
 
 
