@@ -544,9 +544,11 @@ def _penalty_update(nu, opts, res: QPResult, grad, d, p_data, pattern: Pattern, 
       rows (relaxed complementarity, the friction links at rest) make the QP's ``y`` and
       ``d'Bd`` spike for a few iterations; a monotone penalty then stays at 1e5 ... 1e8 and
       every later step that trades objective for second-order violation fails the merit
-      test (measured on the hexagon scenario: the first stage stalled at objective 0.2099,
-      Ipopt's stage optimum is 0.1703). Halving the penalty while the step still descends
-      the merit lets it come back down.
+      test. Measured on the hexagon's first stage: the multiplier rule reached nu = 7e7 in
+      13 iterations; the monotone ``"descent"`` rule stalled at objective 0.2099 with
+      nu = 1.1e5 (Ipopt's stage optimum is 0.1703), where ``"descent-decay"`` went on to
+      0.186 in 60 iterations. Halving the penalty while the step still descends the merit
+      lets it come back down.
     """
     rule = opts["penalty_rule"]
     if rule == "multipliers":
