@@ -85,12 +85,12 @@ DEFAULTS: dict[str, Any] = {
     "qp_eps_min": 1e-8,
     "bfgs_max_variables": 1500,
     "convexify": "blocks",  # "blocks" (eigenvalues per Hessian block) or "augmented" (H + rho J_A'J_A + tau I)
-    "block_max": 64,
+    "block_max": 64,  # Hessian components up to this size are convexified by eigenvalue modification
     "large_blocks": "gershgorin",  # Hessian components > block_max: "gershgorin" (per-variable shift) or "shift" (tau I)
     "hessian_floor": 1e-8,  # smallest eigenvalue of a convexified block
     "prox_init": 1e-2,  # proximal term mu I added to B: divided by 10 after a full step, x10 after a short one
     "prox_min": 1e-8,
-    "prox_max": 1e6,  # Hessian components up to this size are convexified by eigenvalue modification
+    "prox_max": 1e6,  # largest proximal term
     "osqp": {},  # extra OSQP settings
     "qp_fallback": "clarabel",  # re-solve an OSQP subproblem that ends max_iter / inaccurate / failed (None: off)
     "qp_stalls": 2,  # after this many consecutive OSQP stalls of a QP variant (0: never) ...
