@@ -154,6 +154,10 @@ def run(
     the remaining time as the backend's ``max_wall_time``.
     """
     t_start = time.perf_counter()
+
+    def remaining() -> float:  # s left of time_limit
+        return time_limit - (time.perf_counter() - t_start)
+
     sch = schedule_from(schedule)
     backend = get_backend(solver)
     key = ("relaxed", sch.scheme)
@@ -165,7 +169,7 @@ def run(
     sigma, kappa, last_good, recoveries, kind = sch.sigma0, sch.kappa, None, 0, "relax"
     for index in range(int(sch.max_stages)):
         if time_limit is not None:
-            left = time_limit - (time.perf_counter() - t_start)
+            left = remaining()
             if left <= 0:
                 out.status = "timeout" if last_good is None else out.status
                 break
@@ -218,7 +222,7 @@ def run(
             kappa = math.sqrt(kappa)
             sigma = math.sqrt(sigma * last_good) if last_good is not None else min(10 * sigma, 1e3)
     if sch.polish and last_good is not None and mpcc.npairs:
-        left = None if time_limit is None else time_limit - (time.perf_counter() - t_start)
+        left = None if time_limit is None else remaining()
         if left is None or left > 0:  # the polish gets what is left of the time limit, no more
             _polish(
                 mpcc, backend, out, options if left is None else dict(options or {}) | {"max_wall_time": left}, accept

@@ -296,7 +296,6 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
     skips = {False: 0, True: 0}  # solves of a variant left to go straight to the fallback
 
     def solve_qp(p_data, lg, ug, elastic=False, eps=None, q=None, rho=None) -> QPResult:
-        nonlocal fallbacks
         q = grad if q is None else q
         rho = nu if rho is None else rho
         args = (p_data, q, jac_data, lg, ug, np.maximum(nlp.lbx - x, -radius), np.minimum(nlp.ubx - x, radius))
@@ -420,6 +419,7 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         check = StepTest(f, viol, float(grad @ d), phi0, D, nu_merit, float(opts["armijo"]), filt, theta_max, theta_min)
         accepted, soc_used, h_type = False, False, False
         xt = ft = gt = None
+
         for mode in ("filter", "merit") if opts["globalization"] == "filter" else ("merit",):
             alpha = 1.0
             while alpha >= opts["min_step"]:
@@ -452,12 +452,7 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
             ls_failures += 1
             trace.append(
                 _row(it, f, phi0, 0.0, nu, tau, res, elastic, False, timer, tt0, t_it)
-                | {
-                    "qp_first": first_status,
-                    "dir_deriv": D,
-                    "viol1": viol,
-                    "step_inf": float(np.max(np.abs(d), initial=0.0)),
-                }
+                | _step_info(first_status, D, viol, d)
             )
             if ls_failures > int(opts["max_line_search_failures"]):
                 status, raw = "error", "line search failed"
@@ -500,12 +495,7 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
             J, jac_data = J_new, J_new.data
         trace.append(
             _row(it, f, phi0, step, nu, tau, res, elastic, soc_used, timer, tt0, t_it)
-            | {
-                "qp_first": first_status,
-                "dir_deriv": D,
-                "viol1": viol,
-                "step_inf": float(np.max(np.abs(d), initial=0.0)),
-            }
+            | _step_info(first_status, D, viol, d)
         )
     total = time.perf_counter() - t_start
     timings = dict(timer.t)
@@ -529,6 +519,11 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         "qp_fallbacks": fallbacks,
         "merit_fallbacks": merit_fallbacks,
     }
+
+
+def _step_info(first_status: str, D: float, viol: float, d: np.ndarray) -> dict:
+    """The trace's record of an iteration's step (accepted or not)."""
+    return {"qp_first": first_status, "dir_deriv": D, "viol1": viol, "step_inf": float(np.max(np.abs(d), initial=0.0))}
 
 
 def _penalty_update(nu, opts, res: QPResult, grad, d, p_data, pattern: Pattern, viol: float) -> float:
