@@ -150,7 +150,14 @@ def sqp_section() -> list[str]:
     """Our SQP against CasADi sqpmethod + OSQP, and its per-iteration breakdown and scaling."""
     import pandas as pd
 
-    from study.bench_sqp import PUSH_CAP, RUN_CAP, SCALING_VARIANTS, head_to_head, iteration_scaling
+    from study.bench_sqp import (
+        PUSH_CAP,
+        RUN_CAP,
+        SCALING_VARIANTS,
+        head_to_head,
+        iteration_scaling,
+        perturbed_starts,
+    )
     from study.tables import sgm
 
     lines = ["", "## Our SQP (solvers/sqp) against CasADi sqpmethod + OSQP", ""]
@@ -181,9 +188,32 @@ def sqp_section() -> list[str]:
         ),
         "",
     ]
+    lines += perturbation_lines(perturbed_starts())
     for variant in SCALING_VARIANTS:
         lines += scaling_lines(variant, SCALING_VARIANTS[variant], iteration_scaling(variant=variant))
     return lines
+
+
+def perturbation_lines(rows: list[dict]) -> list[str]:
+    """The report lines of the start-point perturbation runs (``study.bench_sqp.perturbed_starts``)."""
+    import pandas as pd
+
+    from study.bench_sqp import PERTURB_CAP, PERTURB_REL
+
+    pert = pd.DataFrame(rows)
+    won = pert.groupby("solver").success.agg(["sum", "size"])
+    return [
+        f"Start-point perturbation (seed task, Euler, scholtes; x0 + {PERTURB_REL:g} max(1, |x0|) z, z ~ N(0, 1), "
+        f"perturbation seed 0 = x0 itself; cap {PERTURB_CAP:g} s): "
+        + ", ".join(f"{s} {int(r['sum'])}/{int(r['size'])} validated" for s, r in won.iterrows())
+        + ". A perturbation at rounding level changes which local solution a run reaches; a method whose "
+        "success depends on it is not robust on this problem.",
+        "",
+        *_table(
+            pert[["perturbation_seed", "solver", "success", "objective", "iterations", "wall_time"]].to_dict("records")
+        ),
+        "",
+    ]
 
 
 def scaling_lines(variant: str, options: dict, rows: list[dict], plot: bool = True) -> list[str]:

@@ -27,6 +27,54 @@ RUN_CAP = 30.0  # s per MacMPEC head-to-head run
 PUSH_CAP = 120.0  # s per pushing head-to-head run
 PUSH_PEERS = ("ipopt",)  # solved the shipped scenarios for the success-rate comparison
 SCALING_VARIANTS = {"default": {}, "osqp-only": {"qp_fallback": None}}
+PERTURB_REL = 1e-10  # relative perturbation of the start point in the robustness runs
+PERTURB_SEEDS = (0, 1, 2, 3)
+PERTURB_CAP = 90.0  # s per robustness run
+
+
+def perturbed_starts(
+    scenario: str = "seed",
+    solvers=("sqp", "ipopt"),
+    seeds=PERTURB_SEEDS,
+    rel: float = PERTURB_REL,
+    cap: float = PERTURB_CAP,
+) -> list[dict]:
+    """Success from start points ``x0 + rel max(1, |x0|) z``, ``z ~ N(0, 1)`` (seed 0: x0 itself).
+
+    A perturbation at rounding level should not decide a run: the fraction that still succeeds
+    measures how much a single success depends on the exact floating-point path.
+    """
+    from problems import build_pushing, load_scenario
+    from study.schedules import run
+    from study.validate import validate
+
+    mpcc = build_pushing(load_scenario(scenario))
+
+    def accept(x: np.ndarray) -> bool:  # as study.api.solve: a stage's point is judged by the validator
+        return bool(validate(mpcc, x, with_fidelity=False)["success"])
+
+    rows = []
+    for k in seeds:
+        z = np.random.default_rng(k).standard_normal(mpcc.x0.size) if k else np.zeros(mpcc.x0.size)
+        x0 = mpcc.x0 + rel * np.maximum(1.0, np.abs(mpcc.x0)) * z
+        for s in solvers:
+            t0 = time.perf_counter()
+            res = run(mpcc, s, "scholtes", x0=x0, time_limit=cap, accept=accept)
+            wall = time.perf_counter() - t0
+            metrics = validate(mpcc, res.x, with_fidelity=False)
+            rows.append(
+                {
+                    "problem": scenario,
+                    "perturbation_seed": k,
+                    "solver": s,
+                    "success": bool(metrics["success"]),
+                    "objective": res.objective,
+                    "iterations": res.iterations,
+                    "wall_time": wall,
+                }
+            )
+            print(rows[-1], flush=True)
+    return rows
 
 
 def head_to_head(solvers=("sqp", "casadi-sqp"), cap: float = RUN_CAP, push_cap: float = PUSH_CAP) -> list[dict]:

@@ -47,3 +47,15 @@ def test_no_per_qp_iteration_slope_when_clarabel_re_solved_some_qps():
     lines = scaling_lines("default", {}, rows(fallbacks=3), plot=False)
     assert not any("per QP-solver iteration" in line for line in lines)
     assert any("time per SQP iteration" in line for line in lines)
+
+
+def test_perturbation_lines_count_validated_runs_per_solver():
+    from study.bench import perturbation_lines
+
+    runs = [
+        {"perturbation_seed": k, "solver": s, "success": ok, "objective": 0.2, "iterations": 10, "wall_time": 1.0}
+        for k, (a, b) in enumerate([(True, True), (False, True), (False, True), (True, True)])
+        for s, ok in (("sqp", a), ("ipopt", b))
+    ]
+    head = perturbation_lines(runs)[0]
+    assert "ipopt 4/4 validated" in head and "sqp 2/4 validated" in head

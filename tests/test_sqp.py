@@ -8,7 +8,7 @@ import pytest
 
 from problems import NLP
 from solvers import get
-from solvers.sqp.hessian import ConvexifiedHessian, positive_definite
+from solvers.sqp.hessian import BlockBFGS, ConvexifiedHessian, positive_definite
 from solvers.sqp.qp import ClarabelQP, CvxpyQP, OsqpQP, Pattern
 
 
@@ -40,7 +40,7 @@ def independent_kkt(nlp: NLP, x: np.ndarray, lam_g: np.ndarray, lam_x: np.ndarra
     return float(np.max(np.abs(r)))
 
 
-@pytest.mark.parametrize("hessian", ["exact", "bfgs"])
+@pytest.mark.parametrize("hessian", ["exact", "block-bfgs", "bfgs"])
 def test_rosenbrock(hessian):
     nlp = rosenbrock()
     res = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={"hessian": hessian})
@@ -49,7 +49,7 @@ def test_rosenbrock(hessian):
 
 
 @pytest.mark.parametrize("globalization", ["merit", "filter"])
-@pytest.mark.parametrize("hessian", ["exact", "bfgs"])
+@pytest.mark.parametrize("hessian", ["exact", "block-bfgs", "bfgs"])
 @pytest.mark.parametrize("qp", ["osqp", "clarabel"])
 def test_hs71_and_its_kkt_point(hessian, qp, globalization):
     nlp = hs71()
@@ -121,6 +121,76 @@ def test_convexified_hessian_is_positive_definite_and_keeps_convex_blocks():
     assert positive_definite(sp.csc_matrix(B))
     for k in range(0, 6, 2):  # convex blocks are untouched
         np.testing.assert_allclose(B[4 * k : 4 * k + 4, 4 * k : 4 * k + 4], blocks[k], atol=1e-10)
+
+
+def test_clipped_hessian_blocks_keep_the_positive_eigenvalues_and_floor_the_negative_ones():
+    import scipy.sparse as sp
+
+    rng = np.random.default_rng(7)
+    M = rng.normal(size=(5, 5))
+    H = sp.csc_matrix(M + M.T)
+    w, V = np.linalg.eigh(H.toarray())
+    assert w.min() < 0 < w.max()
+    for negative, expect in (("mirror", np.abs(w)), ("clip", np.maximum(w, 1e-3))):
+        model = ConvexifiedHessian(H, floor=1e-3, negative=negative)
+        U = sp.csc_matrix((model.values(H.data), (model.rows, model.cols)), shape=H.shape)
+        B = (U + sp.triu(U, 1).T).toarray()
+        np.testing.assert_allclose(B, (V * np.maximum(expect, 1e-3)) @ V.T, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "opts", [{"hessian_multiplier_cap": 0.05}, {"negative_curvature": "clip", "trust_radius": 1.0}]
+)
+def test_hessian_model_variants_reach_the_same_kkt_point_of_hs71(opts):
+    # the model B only shapes the steps: with the multipliers in B capped below HS71's own
+    # (|lam| = 0.55, 0.16) or with clipped curvature, the run ends at the same KKT point
+    nlp = hs71()
+    res = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options=opts)
+    assert res.status == "converged", res.raw_status
+    np.testing.assert_allclose(res.x, [1.0, 4.7429994, 3.8211503, 1.3794082], atol=1e-5)
+    assert independent_kkt(nlp, res.x, res.lam_g, res.lam_x) <= 1e-5
+
+
+def test_block_bfgs_keeps_the_blocks_positive_definite_and_meets_the_secant_equation():
+    import scipy.sparse as sp
+
+    rng = np.random.default_rng(5)
+    sizes = (3, 5, 2, 5)
+    blocks = []
+    for m in sizes:
+        M = rng.normal(size=(m, m))
+        blocks.append(M + M.T)  # indefinite: the model starts from the mirrored blocks
+    H = sp.block_diag(blocks, format="csc")
+    n = H.shape[0]
+    model = BlockBFGS(ConvexifiedHessian(H))
+
+    def dense() -> np.ndarray:
+        U = sp.csc_matrix((model.values(H.data), (model.conv.rows, model.conv.cols)), shape=H.shape)
+        return (U + sp.triu(U, 1).T).toarray()
+
+    B0 = dense()
+    for b, m in zip(range(len(sizes)), sizes):  # the start is V |w| V' per block
+        i = int(sum(sizes[:b]))
+        w, V = np.linalg.eigh(blocks[b])
+        np.testing.assert_allclose(B0[i : i + m, i : i + m], (V * np.abs(w)) @ V.T, atol=1e-10)
+    A = rng.normal(size=(n, n))
+    G = A @ A.T + np.eye(n)  # a convex "true" Hessian: curvature pairs y = G s with s'y > 0
+    G = np.where(B0 != 0, G, 0.0)  # with the same block structure
+    for _ in range(6):
+        s = rng.normal(size=n)
+        model.update(s, G @ s)
+        B = dense()
+        assert positive_definite(sp.csc_matrix(B))
+        assert np.all(B[B0 == 0] == 0)  # no coupling between blocks appears
+        for b, m in zip(range(len(sizes)), sizes):  # undamped (s'y >= 0.2 s'Bs): B_b s_b = y_b
+            i = int(sum(sizes[:b]))
+            sb, yb = s[i : i + m], (G @ s)[i : i + m]
+            np.testing.assert_allclose(B[i : i + m, i : i + m] @ sb, yb, rtol=1e-8, atol=1e-10)
+    assert model.damped == 0
+    s = rng.normal(size=n)  # negative curvature is damped, never taken: still positive definite
+    model.update(s, -G @ s)
+    assert model.damped == len(sizes)
+    assert positive_definite(sp.csc_matrix(dense()))
 
 
 def _sampled_subproblems():
@@ -280,6 +350,12 @@ def test_penalty_rules_solve_hs71_and_descent_rules_give_descent_directions(rule
 
 def test_penalty_rule_and_globalization_are_checked():
     nlp = hs71()
-    for key, bad in (("penalty_rule", "powell"), ("globalization", "trust")):
+    for key, bad in (
+        ("penalty_rule", "powell"),
+        ("globalization", "trust"),
+        ("hessian", "sr1"),
+        ("negative_curvature", "flip"),
+        ("hessian_multiplier_cap", 0.0),
+    ):
         with pytest.raises(ValueError, match=key):
             get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={key: bad})

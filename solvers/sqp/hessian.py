@@ -97,7 +97,8 @@ class ConvexifiedHessian:
     The Hessian's sparsity graph splits into connected components (for Euler transcription
     of the pushing task: one per knot, <= 42 variables). A component of at most
     ``block_max`` variables is convexified exactly by eigenvalue modification,
-    ``V diag(max(|w|, floor)) V'`` (batched ``eigh`` over all such blocks, padded to one size);
+    ``V diag(max(|w|, floor)) V'`` (``negative="mirror"``) or ``V diag(max(w, floor)) V'``
+    (``"clip"``) (batched ``eigh`` over all such blocks, padded to one size);
     a larger component (collocation couples a whole trajectory) gets, with
     ``large="gershgorin"``, the per-variable shift to diagonal dominance
     ``delta_i = max(0, floor + sum_{j != i} |H_ij| - H_ii)`` (positive definite by
@@ -108,13 +109,17 @@ class ConvexifiedHessian:
     Hessian pattern and the diagonal, computed once.
     """
 
-    def __init__(self, H: sp.csc_matrix, block_max: int = 64, floor: float = 1e-8, large: str = "shift") -> None:
+    def __init__(
+        self, H: sp.csc_matrix, block_max: int = 64, floor: float = 1e-8, large: str = "shift", negative: str = "mirror"
+    ) -> None:
         from scipy.sparse.csgraph import connected_components
 
         if large not in ("shift", "gershgorin"):
             raise ValueError(f"large: {large!r} is not 'shift' or 'gershgorin'")
+        if negative not in ("mirror", "clip"):
+            raise ValueError(f"negative: {negative!r} is not 'mirror' or 'clip'")
         n = H.shape[0]
-        self.n, self.floor, self.large = n, floor, large
+        self.n, self.floor, self.large, self.negative = n, floor, large, negative
         h = H.tocoo()  # same nonzero order as H.data
         graph = sp.csc_matrix((np.ones(h.nnz), (h.row, h.col)), shape=(n, n))
         ncomp, label = connected_components(graph, directed=False)
@@ -135,6 +140,9 @@ class ConvexifiedHessian:
         for mem in members:
             local[mem] = np.arange(mem.size)
         nb, s = len(members), self.s
+        self.block_index = np.full((nb, s), n, dtype=np.int64)  # variable of each block slot (n: padding)
+        for b, mem in enumerate(members):
+            self.block_index[b, : mem.size] = mem
         self.template = np.zeros((nb, s, s))
         for b, mem in enumerate(members):  # padding: identity outside the block's own size
             pad = np.arange(mem.size, s)
@@ -149,6 +157,11 @@ class ConvexifiedHessian:
             cols.append(mem[j])
             self.entry_flat.append(b * s * s + i * s + j)
         n_small_entries = int(sum(r.size for r in rows))
+        self.small_diag = (
+            np.concatenate(rows)[:n_small_entries] == np.concatenate(cols)[:n_small_entries]
+            if rows
+            else np.zeros(0, bool)
+        )
         self.entry_flat = np.concatenate(self.entry_flat) if rows else np.zeros(0, dtype=np.int64)
         # ---- large components: Hessian pattern + diagonal, inertia-tested shift
         big = ~small
@@ -177,16 +190,32 @@ class ConvexifiedHessian:
         self.tau = 0.0
         self.blocks, self.block_size = nb, s
 
-    def values(self, H_data: np.ndarray, tau_floor: float = 0.0) -> np.ndarray:
-        """P entries (in ``rows, cols`` order) of the convexified Hessian; sets ``self.tau``."""
+    def small_blocks(self, H_data: np.ndarray) -> np.ndarray:
+        """The small components of H as a padded (blocks, s, s) array (identity in the padding)."""
+        D = self.template.copy()
+        D.reshape(-1)[self.small_flat] = H_data[self.small_k]
+        return D
+
+    def mirrored(self, H_data: np.ndarray, tau_floor: float = 0.0) -> np.ndarray:
+        """``V diag(max(|w|, floor) + tau_floor) V'`` of every small block (batched ``eigh``);
+        with ``negative="clip"``, ``max(w, floor)`` instead of ``max(|w|, floor)``."""
+        w, V = np.linalg.eigh(self.small_blocks(H_data))
+        w = np.maximum(np.abs(w) if self.negative == "mirror" else w, self.floor) + tau_floor
+        return np.einsum("bij,bj,bkj->bik", V, w, V, optimize=True)
+
+    def values(self, H_data: np.ndarray, tau_floor: float = 0.0, blocks: np.ndarray | None = None) -> np.ndarray:
+        """P entries (in ``rows, cols`` order) of the convexified Hessian; sets ``self.tau``.
+
+        ``blocks`` (positive definite, padded as :meth:`small_blocks`) replaces the mirrored
+        small blocks (the block BFGS model); ``tau_floor`` is added to every diagonal entry.
+        """
         out = np.empty(self.rows.size)
         if self.blocks:
-            D = self.template.copy()
-            D.reshape(-1)[self.small_flat] = H_data[self.small_k]
-            w, V = np.linalg.eigh(D)
-            w = np.maximum(np.abs(w), self.floor) + tau_floor
-            B = np.einsum("bij,bj,bkj->bik", V, w, V, optimize=True)
-            out[: self.n_small_entries] = B.reshape(-1)[self.entry_flat]
+            if blocks is None:
+                out[: self.n_small_entries] = self.mirrored(H_data, tau_floor).reshape(-1)[self.entry_flat]
+            else:
+                out[: self.n_small_entries] = blocks.reshape(-1)[self.entry_flat]
+                out[: self.n_small_entries][self.small_diag] += tau_floor
         self.tau = 0.0
         if self.big_index.size:
             nbg = self.big_index.size
@@ -209,6 +238,60 @@ class ConvexifiedHessian:
                 self.tau = self.shift.shift(Hb, tau_floor)
                 out[diag_pos] += self.tau
         return out
+
+
+class BlockBFGS:
+    """Powell-damped BFGS per small Hessian block (a partitioned quasi-Newton model).
+
+    The Lagrangian of a transcription is partially separable: its Hessian splits into the
+    components of :class:`ConvexifiedHessian` (Euler: one per knot). Each small block ``B_b``
+    starts as the mirrored exact block ``V |w| V'`` at the first iterate and is then updated
+    from its own secant pair ``(s_b, y_b)``, the restriction of ``s = x+ - x`` and
+    ``y = grad_x L(x+, lam+) - grad_x L(x, lam+)`` to its variables (exact for a
+    block-diagonal Hessian), with Powell's damping (Nocedal & Wright, Proc. 18.2):
+    ``r = theta y + (1 - theta) B s``, ``theta = 1`` if ``s'y >= 0.2 s'Bs`` else
+    ``0.8 s'Bs / (s'Bs - s'y)``, ``B <- B - Bss'B / s'Bs + rr' / s'r``; every block stays
+    positive definite. Large components keep the convexified exact Hessian. This is the
+    block-wise update of blockSQP (Janka, Kirches, Sager & Waechter 2016) with BFGS only.
+    """
+
+    def __init__(self, conv: ConvexifiedHessian) -> None:
+        self.conv = conv
+        self.B: np.ndarray | None = None
+        self.skipped = 0  # block updates skipped (s_b ~ 0 or non-finite y_b)
+        self.damped = 0  # block updates with theta < 1
+
+    @property
+    def tau(self) -> float:
+        return self.conv.tau
+
+    def values(self, H_data: np.ndarray, tau_floor: float = 0.0) -> np.ndarray:
+        if self.B is None and self.conv.blocks:
+            self.B = self.conv.mirrored(H_data)
+        return self.conv.values(H_data, tau_floor, blocks=self.B)
+
+    def update(self, s: np.ndarray, y: np.ndarray) -> None:
+        if self.B is None:
+            return
+        idx = self.conv.block_index  # (blocks, size), padded with n (a zero entry)
+        sb, yb = np.r_[s, 0.0][idx], np.r_[y, 0.0][idx]
+        Bs = np.einsum("bij,bj->bi", self.B, sb)
+        sBs = np.einsum("bi,bi->b", sb, Bs)
+        sy = np.einsum("bi,bi->b", sb, yb)
+        ok = (sBs > 1e-14 * np.maximum(1.0, np.einsum("bi,bi->b", sb, sb))) & np.all(np.isfinite(yb), axis=1)
+        ok &= sBs > 1e-300
+        theta = np.where(sy >= 0.2 * sBs, 1.0, 0.8 * sBs / np.where(sBs - sy > 0, sBs - sy, 1.0))
+        r = theta[:, None] * yb + (1 - theta[:, None]) * Bs
+        sr = np.einsum("bi,bi->b", sb, r)
+        ok &= sr > 0
+        self.skipped += int(np.sum(~ok))
+        self.damped += int(np.sum(ok & (theta < 1.0)))
+        k = np.flatnonzero(ok)
+        if k.size:
+            self.B[k] += (
+                np.einsum("bi,bj->bij", r[k], r[k]) / sr[k, None, None]
+                - np.einsum("bi,bj->bij", Bs[k], Bs[k]) / sBs[k, None, None]
+            )
 
 
 class AugmentedHessian:

@@ -57,7 +57,7 @@ from typing import Any
 import numpy as np
 
 from problems.mpcc import NLP
-from solvers.sqp.hessian import AugmentedHessian, ConvexifiedHessian, DampedBFGS
+from solvers.sqp.hessian import AugmentedHessian, BlockBFGS, ConvexifiedHessian, DampedBFGS
 from solvers.sqp.qp import ClarabelQP, CvxpyQP, OsqpQP, Pattern, QPResult
 
 DEFAULTS: dict[str, Any] = {
@@ -88,6 +88,8 @@ DEFAULTS: dict[str, Any] = {
     "block_max": 64,  # Hessian components up to this size are convexified by eigenvalue modification
     "large_blocks": "gershgorin",  # Hessian components > block_max: "gershgorin" (per-variable shift) or "shift" (tau I)
     "hessian_floor": 1e-8,  # smallest eigenvalue of a convexified block
+    "hessian_multiplier_cap": np.inf,  # the Hessian model uses lam_g clipped to +-this (a bounded B; inf: off)
+    "negative_curvature": "mirror",  # a negative block eigenvalue w becomes max(|w|, floor) ("mirror") or the floor ("clip")
     "prox_init": 1e-2,  # proximal term mu I added to B: divided by 10 after a full step, x10 after a short one
     "prox_min": 1e-8,
     "prox_max": 1e6,  # largest proximal term
@@ -103,6 +105,7 @@ DEFAULTS: dict[str, Any] = {
 QP_OK = ("solved", "solved_inaccurate")
 GAMMA_TH, GAMMA_F = 1e-5, 1e-5  # filter margins (Waechter & Biegler 2006)
 PENALTY_RULES = ("descent-decay", "descent", "multipliers")
+HESSIANS = ("exact", "block-bfgs", "bfgs")
 
 
 @dataclass
@@ -201,14 +204,18 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
     for key in opts:
         if key not in DEFAULTS:
             raise ValueError(f"sqp option {key!r} is unknown; options are {sorted(DEFAULTS)}")
-    if opts["hessian"] not in ("exact", "bfgs"):
-        raise ValueError(f"sqp option hessian: {opts['hessian']!r} is not 'exact' or 'bfgs'")
+    if opts["hessian"] not in HESSIANS:
+        raise ValueError(f"sqp option hessian: {opts['hessian']!r} is not one of {HESSIANS}")
     if opts["qp_fallback"] not in (None, "clarabel"):
         raise ValueError(f"sqp option qp_fallback: {opts['qp_fallback']!r} is not 'clarabel' or None")
     if opts["penalty_rule"] not in PENALTY_RULES:
         raise ValueError(f"sqp option penalty_rule: {opts['penalty_rule']!r} is not one of {PENALTY_RULES}")
     if opts["globalization"] not in ("merit", "filter"):
         raise ValueError(f"sqp option globalization: {opts['globalization']!r} is not 'merit' or 'filter'")
+    if opts["negative_curvature"] not in ("mirror", "clip"):
+        raise ValueError(f"sqp option negative_curvature: {opts['negative_curvature']!r} is not 'mirror' or 'clip'")
+    if not float(opts["hessian_multiplier_cap"]) > 0:
+        raise ValueError(f"sqp option hessian_multiplier_cap: {opts['hessian_multiplier_cap']!r} must be > 0")
     if opts["qp"] not in ("osqp", "clarabel", "cvxpy"):
         raise ValueError(f"sqp option qp: {opts['qp']!r} is not 'osqp', 'clarabel' or 'cvxpy'")
     t_start = time.perf_counter()
@@ -216,7 +223,7 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
     F = nlp.functions
     n, m = nlp.nx, nlp.ng
     timer = Timer()
-    exact = opts["hessian"] == "exact"
+    exact = opts["hessian"] in ("exact", "block-bfgs")  # the sparse block models (else: dense BFGS)
 
     def timed(key, fn, *a):
         t0 = time.perf_counter()
@@ -233,6 +240,7 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         opts["qp"],
         opts["qp_fallback"],
         opts["large_blocks"],
+        opts["negative_curvature"],
         repr(sorted(opts["osqp"].items())),
     )
     if ckey not in nlp.cache:
@@ -245,8 +253,11 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
                 block_max=int(opts["block_max"]),
                 floor=float(opts["hessian_floor"]),
                 large=opts["large_blocks"],
+                negative=opts["negative_curvature"],
             )
             rows, cols = model.rows, model.cols
+        elif exact and opts["hessian"] == "block-bfgs":
+            raise ValueError("sqp option hessian='block-bfgs' needs convexify='blocks'")
         elif exact:
             model = AugmentedHessian(F.hessian(nlp.x0, p, 1.0, np.zeros(m)), jp)
             rows, cols = model.rows, model.cols
@@ -273,6 +284,8 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
     J = timed("eval", F.jacobian, x, p) if m else None
     jac_data = J.data if m else np.zeros(0)
     bfgs = None if exact else DampedBFGS(n, max_variables=int(opts["bfgs_max_variables"]))
+    if opts["hessian"] == "block-bfgs":  # a fresh block model per run (the cached pattern is shared)
+        bfgs = model = BlockBFGS(model)
     nu = float(opts["penalty_init"])
     radius = float(opts["trust_radius"])
     prox = float(opts["prox_init"])  # proximal term mu I (Levenberg-Marquardt): adapted by the line search
@@ -362,12 +375,13 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         tt0 = dict(timer.t)
         # ------------------------------------------------------------ Hessian model
         try:
+            lam_h = np.clip(lam_g, -opts["hessian_multiplier_cap"], opts["hessian_multiplier_cap"])
             if exact and opts["convexify"] == "blocks":
-                H = timed("eval", F.hessian, x, p, 1.0, lam_g)
+                H = timed("eval", F.hessian, x, p, 1.0, lam_h)
                 p_data = pattern.p_values(timed("convexify", model.values, H.data, prox))
                 tau = model.tau
             elif exact:
-                H = timed("eval", F.hessian, x, p, 1.0, lam_g)
+                H = timed("eval", F.hessian, x, p, 1.0, lam_h)
                 act = nlp.lbg == nlp.ubg  # equality rows hold in every QP: the augmentation leaves the step exact
                 act_x = nlp.lbx == nlp.ubx
                 p_data = pattern.p_values(timed("convexify", model.values, H.data, jac_data, act, act_x, prox))
@@ -475,21 +489,22 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         J_new = timed("eval", F.jacobian, xt, p) if m else None
         # multipliers: the blend lam + alpha (y - lam), or the QP's y outright when that fits
         # the KKT conditions at the new point better (after short steps the blend lags behind)
-        blend = (lam_g + step * (res.y_g - lam_g), lam_x + step * (res.y_x - lam_x))
+        y_g, y_x = res.y_g, res.y_x
+        blend = (lam_g + step * (y_g - lam_g), lam_x + step * (y_x - lam_x))
         if step < 1.0 and m:
             k_blend = kkt_residuals(nlp, xt, grad_new, gt, J_new, *blend)
-            k_qp = kkt_residuals(nlp, xt, grad_new, gt, J_new, res.y_g, res.y_x)
+            k_qp = kkt_residuals(nlp, xt, grad_new, gt, J_new, y_g, y_x)
             better = max(k_qp.du / k_qp.scale, k_qp.comp / k_qp.scale) < max(
                 k_blend.du / k_blend.scale, k_blend.comp / k_blend.scale
             )
-            lam_g, lam_x = (res.y_g.copy(), res.y_x.copy()) if better else blend
+            lam_g, lam_x = (y_g.copy(), y_x.copy()) if better else blend
         else:
             lam_g, lam_x = blend
-        if bfgs is not None:
+        if bfgs is not None:  # dense or block BFGS: the secant pair with the new multipliers
             gl_new = grad_new + (J_new.T @ lam_g if m else 0.0)
             gl_old = grad + (J.T @ lam_g if m else 0.0)
             bfgs.update(xt - x, gl_new - gl_old)
-        warm = (d, np.r_[res.y_g, res.y_x])
+        warm = (d, np.r_[y_g, y_x])
         x, f, g, grad = xt, ft, gt, grad_new
         if m:
             J, jac_data = J_new, J_new.data
