@@ -1,6 +1,7 @@
 """``sqp``: the hand-written sparse SQP (``solvers.sqp.method``) behind the uniform backend signature.
 
-Options (``DEFAULTS`` in ``solvers.sqp.method``): ``hessian = "exact" | "bfgs"``,
+Options (``DEFAULTS`` in ``solvers.sqp.method``): ``hessian = "exact" | "block-bfgs" | "bfgs"``,
+``negative_curvature = "mirror" | "clip"``, ``hessian_multiplier_cap``, ``trust_radius``,
 ``qp = "osqp" | "clarabel" | "cvxpy"``, tolerances ``tol_pr, tol_du, tol_comp``, limits ``max_iter``,
 ``max_wall_time`` (s), ``penalty_rule = "descent-decay" | "descent" | "multipliers"``,
 ``globalization = "merit" | "filter"``, the OSQP stall rule ``qp_stalls, qp_skip`` and the

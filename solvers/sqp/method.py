@@ -1,10 +1,14 @@
-"""A sparse, globalised SQP method: exact (convexified) or damped-BFGS Hessians, OSQP subproblems,
+"""A sparse, globalised SQP method: exact (convexified) or block / dense damped-BFGS Hessians, OSQP subproblems,
 an l1 merit function with backtracking and second-order correction, and an elastic QP.
 
 For ``min f(x) s.t. lbg <= g(x) <= ubg, lbx <= x <= ubx`` (CasADi's NLP form) iterate:
 
-1. Hessian model ``B``: ``H = hess_x (f + lam_g' g)`` plus ``tau I`` from an inertia test
-   (``hessian="exact"``), or a damped BFGS matrix (``hessian="bfgs"``).
+1. Hessian model ``B``: ``H = hess_x (f + lam_g' g)`` convexified per Hessian block
+   (``hessian="exact"``: negative eigenvalues mirrored, ``|w|``, or with
+   ``negative_curvature="clip"`` raised to the floor), a Powell-damped BFGS matrix per block
+   (``"block-bfgs"``, started from the convexified exact blocks), or one dense damped BFGS
+   matrix (``"bfgs"``). ``hessian_multiplier_cap`` clips the ``lam_g`` used in ``H`` (a bounded
+   ``B``, as the l1-merit SQP theory assumes; the KKT test uses the true multipliers).
 2. QP (``solvers.sqp.qp``): the step ``d`` and multipliers ``y`` of the linearised problem;
    the OSQP tolerance is tightened with the KKT residual, ``eps = clip(0.1 r, eps_min, eps_max)``.
    An OSQP solve that does not end ``solved`` (ADMM stalls on these degenerate QPs) is
