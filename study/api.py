@@ -68,8 +68,12 @@ def solve(
     options: Mapping[str, Any] | None = None,
     with_fidelity: bool = True,
     time_limit: float | None = None,
+    x0: np.ndarray | None = None,
 ) -> RunRecord:
-    """Solve an MPCC or a pushing scenario (name, path or Scenario) and validate the result."""
+    """Solve an MPCC or a pushing scenario (name, path or Scenario) and validate the result.
+
+    ``x0`` (one value per MPCC variable) replaces the problem's own start point.
+    """
     t0 = time.perf_counter()
     sch = schedule_from(schedule)
     config: dict[str, Any] = {"solver": solver, "schedule": sch.to_dict(), "options": dict(options or {})}
@@ -84,7 +88,7 @@ def solve(
     def accept(x: np.ndarray) -> bool:
         return bool(validate(mpcc, x, with_fidelity=False)["success"])
 
-    res: ScheduleRun = run(mpcc, solver, sch, options=options, accept=accept, time_limit=time_limit)
+    res: ScheduleRun = run(mpcc, solver, sch, options=options, accept=accept, time_limit=time_limit, x0=x0)
     metrics = validate(mpcc, res.x, with_fidelity=with_fidelity)
     wall = time.perf_counter() - t0
     return RunRecord(

@@ -45,32 +45,27 @@ def perturbed_starts(
     measures how much a single success depends on the exact floating-point path.
     """
     from problems import build_pushing, load_scenario
-    from study.schedules import run
-    from study.validate import validate
+    from study.api import solve
 
-    mpcc = build_pushing(load_scenario(scenario))
-
-    def accept(x: np.ndarray) -> bool:  # as study.api.solve: a stage's point is judged by the validator
-        return bool(validate(mpcc, x, with_fidelity=False)["success"])
-
+    base = build_pushing(load_scenario(scenario)).x0
     rows = []
     for k in seeds:
-        z = np.random.default_rng(k).standard_normal(mpcc.x0.size) if k else np.zeros(mpcc.x0.size)
-        x0 = mpcc.x0 + rel * np.maximum(1.0, np.abs(mpcc.x0)) * z
+        z = np.random.default_rng(k).standard_normal(base.size) if k else np.zeros(base.size)
+        x0 = base + rel * np.maximum(1.0, np.abs(base)) * z
         for s in solvers:
-            t0 = time.perf_counter()
-            res = run(mpcc, s, "scholtes", x0=x0, time_limit=cap, accept=accept)
-            wall = time.perf_counter() - t0
-            metrics = validate(mpcc, res.x, with_fidelity=False)
+            # a fresh MPCC per run: the SQP keeps its OSQP objects (and their last iterate) in the
+            # problem's cache, so a shared MPCC would make a run depend on the one before it
+            mpcc = build_pushing(load_scenario(scenario))
+            rec = solve(mpcc, solver=s, schedule="scholtes", time_limit=cap, with_fidelity=False, x0=x0)
             rows.append(
                 {
                     "problem": scenario,
                     "perturbation_seed": k,
                     "solver": s,
-                    "success": bool(metrics["success"]),
-                    "objective": res.objective,
-                    "iterations": res.iterations,
-                    "wall_time": wall,
+                    "success": rec.success,
+                    "objective": rec.objective,
+                    "iterations": rec.iterations,
+                    "wall_time": rec.wall_time,
                 }
             )
             print(rows[-1], flush=True)

@@ -163,6 +163,10 @@ def run(
     key = ("relaxed", sch.scheme)
     nlp = mpcc.cache.get(key) or mpcc.cache.setdefault(key, relax(mpcc, sch.scheme))
     n = mpcc.nx
+    if x0 is not None:
+        x0 = np.asarray(x0, float).ravel()
+        if x0.size != n:
+            raise ValueError(f"x0: {x0.size} values, but the MPCC has {n} variables; give one value per variable")
     x = np.array(nlp.x0 if x0 is None else np.r_[x0, nlp.x0[n:]], float)
     lam_x = lam_g = None
     out = ScheduleRun(x=x[:n], status="error", raw_status="not run", objective=float("nan"))
