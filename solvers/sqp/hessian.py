@@ -279,7 +279,8 @@ class BlockBFGS:
         sBs = np.einsum("bi,bi->b", sb, Bs)
         sy = np.einsum("bi,bi->b", sb, yb)
         ok = (sBs > 1e-14 * np.maximum(1.0, np.einsum("bi,bi->b", sb, sb))) & np.all(np.isfinite(yb), axis=1)
-        ok &= sBs > 1e-300
+        # theta < 1 only where s'y < 0.2 s'Bs, so s'Bs - s'y > 0 there (the inner where keeps
+        # the unused branch finite for the blocks that are skipped)
         theta = np.where(sy >= 0.2 * sBs, 1.0, 0.8 * sBs / np.where(sBs - sy > 0, sBs - sy, 1.0))
         r = theta[:, None] * yb + (1 - theta[:, None]) * Bs
         sr = np.einsum("bi,bi->b", sb, r)
