@@ -27,30 +27,19 @@ def test_user_mpcc_in_a_few_lines():
     assert rec.stages and all(s["sigma"] >= 0 for s in rec.stages)
 
 
-def _jr1() -> MPCC:
-    x = ca.SX.sym("x", 2)
-    return MPCC(
-        x=x,
-        f=(x[0] - 1) ** 2 + x[1] ** 2,
-        lbx=[-np.inf, 0],
-        ubx=[np.inf, np.inf],
-        x0=[0, 0],
-        G=x[1],
-        H=x[1] - x[0],
-        name="jr1",
-    )
-
-
 def test_solve_from_a_given_start_point():
     # the given x0 is the one used: the problem's own start reproduces the run exactly, another
     # start changes the path; a start of the wrong length is refused, naming the field
-    ref = solve(_jr1(), solver="ipopt", schedule="scholtes")
-    same = solve(_jr1(), solver="ipopt", schedule="scholtes", x0=[0.0, 0.0])
+    from problems.macmpec import PROBLEMS
+
+    jr1 = PROBLEMS["jr1"]
+    ref = solve(jr1(), solver="ipopt", schedule="scholtes")
+    same = solve(jr1(), solver="ipopt", schedule="scholtes", x0=jr1().x0)
     assert same.objective == ref.objective and np.array_equal(same.x, ref.x)
-    moved = solve(_jr1(), solver="ipopt", schedule="scholtes", x0=[3.0, 3.0])
+    moved = solve(jr1(), solver="ipopt", schedule="scholtes", x0=[3.0, 3.0])
     assert moved.iterations != ref.iterations  # the start point was used
     with pytest.raises(ValueError, match="x0: 3 values, but the MPCC has 2 variables"):
-        solve(_jr1(), solver="ipopt", x0=[0.0, 0.0, 0.0])
+        solve(jr1(), solver="ipopt", x0=[0.0, 0.0, 0.0])
 
 
 def test_mpcc_rejects_mismatched_pairs():
