@@ -139,7 +139,13 @@ def test_clipped_hessian_blocks_keep_the_positive_eigenvalues_and_floor_the_nega
 
 
 @pytest.mark.parametrize(
-    "opts", [{"hessian_multiplier_cap": 0.05}, {"negative_curvature": "clip", "trust_radius": 1.0}]
+    "opts",
+    [
+        {"hessian_multiplier_cap": 0.05},
+        {"negative_curvature": "clip", "trust_radius": 1.0},
+        {"augment_equalities": False},
+        {"qp_projection": False},
+    ],
 )
 def test_hessian_model_variants_reach_the_same_kkt_point_of_hs71(opts):
     # the model B only shapes the steps: with the multipliers in B capped below HS71's own
@@ -149,6 +155,64 @@ def test_hessian_model_variants_reach_the_same_kkt_point_of_hs71(opts):
     assert res.status == "converged", res.raw_status
     np.testing.assert_allclose(res.x, [1.0, 4.7429994, 3.8211503, 1.3794082], atol=1e-5)
     assert independent_kkt(nlp, res.x, res.lam_g, res.lam_x) <= 1e-5
+
+
+def test_equality_rows_inside_a_block_convexify_it_without_changing_its_reduced_hessian():
+    import scipy.sparse as sp
+
+    # block {x0, x1}: H indefinite (eigenvalues 6, -2), PD on the null space of its equality
+    # row x1 = const; block {x2}: convex, with an inequality row only (not attached)
+    H = sp.csc_matrix(np.array([[2.0, 4.0, 0.0], [4.0, 2.0, 0.0], [0.0, 0.0, 3.0]]))
+    J = sp.csc_matrix(np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]))
+    model = ConvexifiedHessian(H)
+    model.attach_rows(J, np.array([True, False]))
+    U = sp.csc_matrix((model.values(H.data, 0.0, None, J.data), (model.rows, model.cols)), shape=H.shape)
+    B = (U + sp.triu(U, 1).T).toarray()
+    # the smallest grid rho that makes [[2, 4], [4, 2 + rho]] positive definite is 10: B = H + 10 e1 e1'
+    np.testing.assert_allclose(model.row_rho, [10.0, 0.0])
+    np.testing.assert_allclose(B, H.toarray() + np.diag([0.0, 10.0, 0.0]), atol=1e-12)
+    # without the rows, the mirror changes the curvature along x0 (the null-space direction)
+    U0 = sp.csc_matrix((ConvexifiedHessian(H).values(H.data), (model.rows, model.cols)), shape=H.shape)
+    assert (U0 + sp.triu(U0, 1).T).toarray()[0, 0] == pytest.approx(4.0)
+
+
+def test_row_augmentation_solves_an_indefinite_equality_qp_in_one_step():
+    # min x0^2 + 4 x0 x1 + x1^2 s.t. x1 = 1: H is indefinite, its reduced Hessian is 2 > 0;
+    # solution x = (-2, 1), multiplier from 4 x0 + 2 x1 + lam = 0: lam = 6
+    x = ca.SX.sym("x", 2)
+    nlp = NLP(x=x, f=x[0] ** 2 + 4 * x[0] * x[1] + x[1] ** 2, g=x[1], lbg=1, ubg=1, x0=[3.0, -2.0])
+    opts = {"prox_init": 0.0, "prox_min": 0.0}
+    res = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options=opts | {"augment_equalities": True})
+    assert res.status == "converged" and res.iterations == 1
+    np.testing.assert_allclose(res.x, [-2.0, 1.0], atol=1e-8)
+    np.testing.assert_allclose(res.lam_g, [6.0], atol=1e-6)
+    # the plain mirror has curvature 4 instead of 2 along x0: more than one step
+    mirrored = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options=opts | {"augment_equalities": False})
+    assert mirrored.status == "converged" and mirrored.iterations > 1
+
+
+def test_least_norm_projection_puts_violated_and_equality_rows_on_their_bounds():
+    import scipy.sparse as sp
+
+    from solvers.sqp.method import _project_linearised
+
+    rng = np.random.default_rng(11)
+    n = 8
+    Jd = rng.normal(size=(5, n))
+    J = sp.csc_matrix(Jd)
+    x = ca.SX.sym("x", n)
+    lbg, ubg = [1, -1, 0, 0, -np.inf], [1, -1, np.inf, np.inf, 2]  # 2 equalities, 2 lower, 1 upper
+    nlp = NLP(x=x, f=ca.sumsqr(x), g=ca.mtimes(ca.DM(Jd), x), lbg=lbg, ubg=ubg)
+    g = np.zeros(5)
+    d = np.linalg.lstsq(Jd, [0.5, -1.2, -0.3, 2.0, 3.0], rcond=None)[0]  # rows 0, 1, 2, 4 off their bounds
+    out = _project_linearised(nlp, g, J, d)
+    np.testing.assert_allclose((g + J @ out)[[0, 1, 2, 4]], [1, -1, 0, 2], atol=1e-10)
+    # least norm: the correction lies in the span of the corrected rows
+    delta = out - d
+    S = Jd[[0, 1, 2, 4]]
+    np.testing.assert_allclose(S.T @ np.linalg.lstsq(S.T, delta, rcond=None)[0], delta, atol=1e-10)
+    # a step that keeps every linearised row is returned unchanged
+    np.testing.assert_allclose(_project_linearised(nlp, g, J, out), out, atol=1e-10)
 
 
 def test_block_bfgs_keeps_the_blocks_positive_definite_and_meets_the_secant_equation():

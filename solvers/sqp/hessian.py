@@ -190,29 +190,91 @@ class ConvexifiedHessian:
         self.tau = 0.0
         self.blocks, self.block_size = nb, s
 
+    def attach_rows(self, J: sp.csc_matrix, rows: np.ndarray, rho_grid=(0.0, 0.1, 1.0, 10.0, 1e2, 1e3, 1e4)) -> None:
+        """Augment each small block with the equality rows that lie inside it (see :meth:`mirrored`).
+
+        ``rows`` (bool per constraint row) marks the rows that hold as equalities in every
+        QP; a marked row qualifies when all its Jacobian entries fall in one small block.
+        """
+        m = J.shape[0]
+        pos = sp.csc_matrix((np.arange(J.nnz, dtype=float) + 1, J.indices, J.indptr), shape=J.shape).tocoo()
+        k = pos.data.astype(np.int64) - 1
+        n = self.n
+        blk = np.full(n + 1, -1, dtype=np.int64)  # small block of each variable (-1: large component)
+        local = np.zeros(n + 1, dtype=np.int64)
+        for b in range(self.blocks):
+            mem = self.block_index[b][self.block_index[b] < n]
+            blk[mem], local[mem] = b, np.arange(mem.size)
+        row_min = np.full(m, np.iinfo(np.int64).max)
+        row_max = np.full(m, -2)
+        np.minimum.at(row_min, pos.row, blk[pos.col])
+        np.maximum.at(row_max, pos.row, blk[pos.col])
+        ok = np.asarray(rows, bool) & (row_min == row_max) & (row_max >= 0)
+        self.row_block = np.where(ok, row_max, -1)
+        per_block = np.bincount(self.row_block[ok], minlength=self.blocks) if ok.any() else np.zeros(self.blocks, int)
+        self.aug_rows = int(per_block.max(initial=0))
+        slot = np.zeros(m, dtype=np.int64)  # the row's index among its block's rows
+        for b in np.flatnonzero(per_block):
+            slot[self.row_block == b] = np.arange(per_block[b])
+        e = np.flatnonzero(ok[pos.row])
+        R, s = self.aug_rows, self.s
+        self.aug_k = k[e]
+        self.aug_flat = self.row_block[pos.row[e]] * R * s + slot[pos.row[e]] * s + local[pos.col[e]]
+        self.rho_grid = np.asarray(rho_grid, float)
+        self.row_rho = np.zeros(m)
+
     def small_blocks(self, H_data: np.ndarray) -> np.ndarray:
         """The small components of H as a padded (blocks, s, s) array (identity in the padding)."""
         D = self.template.copy()
         D.reshape(-1)[self.small_flat] = H_data[self.small_k]
         return D
 
-    def mirrored(self, H_data: np.ndarray, tau_floor: float = 0.0) -> np.ndarray:
+    def mirrored(self, H_data: np.ndarray, tau_floor: float = 0.0, J_data: np.ndarray | None = None) -> np.ndarray:
         """``V diag(max(|w|, floor) + tau_floor) V'`` of every small block (batched ``eigh``);
-        with ``negative="clip"``, ``max(w, floor)`` instead of ``max(|w|, floor)``."""
-        w, V = np.linalg.eigh(self.small_blocks(H_data))
+        with ``negative="clip"``, ``max(w, floor)`` instead of ``max(|w|, floor)``.
+
+        With rows attached (:meth:`attach_rows`) and ``J_data`` given, the block first gets
+        ``rho_b A_b'A_b`` (``A_b``: its equality rows' Jacobian): on every step that keeps
+        those rows' linearisation, ``d'A_b'A_b d`` is a constant, so the QP's solution is
+        unchanged, and only the block's curvature in their null space is left to modify.
+        ``rho_b`` is the smallest value on ``rho_grid`` whose negative eigenvalue mass is
+        within twice that of the grid's largest (``row_rho`` records it per row).
+        """
+        D = self.small_blocks(H_data)
+        if J_data is not None and getattr(self, "aug_rows", 0):
+            nb, R, s = self.blocks, self.aug_rows, self.s
+            A = np.zeros(nb * R * s)
+            A[self.aug_flat] = J_data[self.aug_k]
+            A = A.reshape(nb, R, s)
+            AtA = np.einsum("bri,brj->bij", A, A)
+            neg = np.stack(
+                [np.minimum(np.linalg.eigvalsh(D + r * AtA), 0.0).sum(axis=1) for r in self.rho_grid]
+            )  # (grid, blocks), <= 0
+            good = neg >= 2.0 * neg[-1] - 1e-12 * (1.0 + np.abs(neg[-1]))
+            rho_b = self.rho_grid[np.argmax(good, axis=0)]
+            D = D + rho_b[:, None, None] * AtA
+            self.row_rho = np.where(self.row_block >= 0, rho_b[self.row_block], 0.0)
+        w, V = np.linalg.eigh(D)
         w = np.maximum(np.abs(w) if self.negative == "mirror" else w, self.floor) + tau_floor
         return np.einsum("bij,bj,bkj->bik", V, w, V, optimize=True)
 
-    def values(self, H_data: np.ndarray, tau_floor: float = 0.0, blocks: np.ndarray | None = None) -> np.ndarray:
+    def values(
+        self,
+        H_data: np.ndarray,
+        tau_floor: float = 0.0,
+        blocks: np.ndarray | None = None,
+        J_data: np.ndarray | None = None,
+    ) -> np.ndarray:
         """P entries (in ``rows, cols`` order) of the convexified Hessian; sets ``self.tau``.
 
         ``blocks`` (positive definite, padded as :meth:`small_blocks`) replaces the mirrored
-        small blocks (the block BFGS model); ``tau_floor`` is added to every diagonal entry.
+        small blocks (the block BFGS model); ``tau_floor`` is added to every diagonal entry;
+        ``J_data`` (the Jacobian's values) turns on the row augmentation of :meth:`mirrored`.
         """
         out = np.empty(self.rows.size)
         if self.blocks:
             if blocks is None:
-                out[: self.n_small_entries] = self.mirrored(H_data, tau_floor).reshape(-1)[self.entry_flat]
+                out[: self.n_small_entries] = self.mirrored(H_data, tau_floor, J_data).reshape(-1)[self.entry_flat]
             else:
                 out[: self.n_small_entries] = blocks.reshape(-1)[self.entry_flat]
                 out[: self.n_small_entries][self.small_diag] += tau_floor

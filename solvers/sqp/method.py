@@ -87,12 +87,16 @@ DEFAULTS: dict[str, Any] = {
     "elastic_limit": 1e8,
     "qp_eps_max": 1e-4,
     "qp_eps_min": 1e-8,
+    "qp_eps_rel": 1.0,  # OSQP's eps_rel = this x eps (its test: residual <= eps_abs + eps_rel * norms)
+    "qp_resolves": 0,  # re-solves (eps x0.01 each) of a plain QP whose step leaves > 10 % of the linearised violation
+    "qp_projection": True,  # remove the QP step's residual in the linearised rows by a least-norm correction
     "bfgs_max_variables": 1500,
     "convexify": "blocks",  # "blocks" (eigenvalues per Hessian block) or "augmented" (H + rho J_A'J_A + tau I)
     "block_max": 64,  # Hessian components up to this size are convexified by eigenvalue modification
     "large_blocks": "gershgorin",  # Hessian components > block_max: "gershgorin" (per-variable shift) or "shift" (tau I)
     "hessian_floor": 1e-8,  # smallest eigenvalue of a convexified block
     "hessian_multiplier_cap": np.inf,  # the Hessian model uses lam_g clipped to +-this (a bounded B; inf: off)
+    "augment_equalities": True,  # add rho_b A_b'A_b (the block's own equality rows) before modifying eigenvalues
     "negative_curvature": "mirror",  # a negative block eigenvalue w becomes max(|w|, floor) ("mirror") or the floor ("clip")
     "prox_init": 1e-2,  # proximal term mu I added to B: divided by 10 after a full step, x10 after a short one
     "prox_min": 1e-8,
@@ -245,6 +249,8 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         opts["qp_fallback"],
         opts["large_blocks"],
         opts["negative_curvature"],
+        bool(opts["augment_equalities"]),
+        float(opts["qp_eps_rel"]),
         repr(sorted(opts["osqp"].items())),
     )
     if ckey not in nlp.cache:
@@ -260,6 +266,8 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
                 negative=opts["negative_curvature"],
             )
             rows, cols = model.rows, model.cols
+            if opts["augment_equalities"] and m:
+                model.attach_rows(jp, nlp.lbg == nlp.ubg)
         elif exact and opts["hessian"] == "block-bfgs":
             raise ValueError("sqp option hessian='block-bfgs' needs convexify='blocks'")
         elif exact:
@@ -270,7 +278,7 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
             rows, cols = np.triu_indices(n)
         pattern = Pattern(rows, cols, jp)
         qp = {
-            "osqp": lambda: OsqpQP(pattern, opts["osqp"]),
+            "osqp": lambda: OsqpQP(pattern, opts["osqp"], float(opts["qp_eps_rel"])),
             "cvxpy": lambda: CvxpyQP(pattern),
             "clarabel": lambda: ClarabelQP(pattern),
         }[opts["qp"]]()
@@ -345,9 +353,17 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
                     skips[elastic], stalls[elastic] = int(opts["qp_skip"]), 0
                 if not ok:  # ADMM stalls on these degenerate subproblems: an interior-point solve
                     res = run_fallback(res.status) or res
+        row_rho = getattr(model, "row_rho", None) if opts["augment_equalities"] else None
+        if row_rho is not None and m and np.all(np.isfinite(res.d)):
+            res.y_g = res.y_g + row_rho * (J @ res.d)  # the multipliers of the QP without rho |A d|^2
         if isinstance(model, AugmentedHessian) and np.all(np.isfinite(res.d)):
             res.y_g, res.y_x = model.true_multipliers(res.y_g, res.y_x, J @ res.d if m else np.zeros(0), res.d)
         return res
+
+    def aug_curvature(d: np.ndarray) -> float:
+        """``d' (rho A'A) d``: the part of ``d'Bd`` that the row augmentation adds."""
+        row_rho = getattr(model, "row_rho", None) if opts["augment_equalities"] else None
+        return float(np.sum(row_rho * (J @ d) ** 2)) if row_rho is not None and m else 0.0
 
     while True:
         kkt = kkt_residuals(nlp, x, grad, g, J if m else np.zeros((0, n)), lam_g, lam_x)
@@ -382,7 +398,10 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
             lam_h = np.clip(lam_g, -opts["hessian_multiplier_cap"], opts["hessian_multiplier_cap"])
             if exact and opts["convexify"] == "blocks":
                 H = timed("eval", F.hessian, x, p, 1.0, lam_h)
-                p_data = pattern.p_values(timed("convexify", model.values, H.data, prox))
+                if opts["augment_equalities"] and m and opts["hessian"] == "exact":
+                    p_data = pattern.p_values(timed("convexify", model.values, H.data, prox, None, jac_data))
+                else:
+                    p_data = pattern.p_values(timed("convexify", model.values, H.data, prox))
                 tau = model.tau
             elif exact:
                 H = timed("eval", F.hessian, x, p, 1.0, lam_h)
@@ -423,16 +442,43 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         if res.status not in QP_OK + ("max_iter",) or not np.all(np.isfinite(res.d)):
             status, raw = "error", f"QP subproblem {res.status}" + (" (elastic)" if elastic else "")
             break
+        # ------------------------------------------------------------ QP accuracy
+        # OSQP meets eps in the residuals, so the step may violate the linearised rows by up to
+        # eps each: near feasibility that is more than the violation itself, and the merit
+        # rejects the step. Re-solve the plain QP more accurately until the step removes 90 %
+        # of the linearised violation (or eps reaches qp_eps_min).
+        viol = _l1_violation(nlp, g)
+        viol_lin = _l1_violation(nlp, g + J @ res.d) if m else 0.0
+        resolves = 0
+        while (
+            not elastic
+            and resolves < int(opts["qp_resolves"])
+            and eps > opts["qp_eps_min"]
+            and viol_lin > 0.1 * viol + 0.1 * opts["tol_pr"]
+        ):
+            eps = max(0.01 * eps, float(opts["qp_eps_min"]))
+            again = solve_qp(p_data, lg, ug, eps=eps)
+            resolves += 1
+            if again.status not in QP_OK or not np.all(np.isfinite(again.d)):
+                break
+            res, viol_lin = again, _l1_violation(nlp, g + J @ again.d)
+        if opts["qp_projection"] and m and viol_lin > 0.0:
+            d_proj = _project_linearised(nlp, g, J, res.d)
+            v_proj = _l1_violation(nlp, g + J @ d_proj)
+            if v_proj < viol_lin:
+                res.d, viol_lin = d_proj, v_proj
         d = res.d
         # ------------------------------------------------------------ penalty and merit
-        viol = _l1_violation(nlp, g)
         nu_merit = nu
         if m and not elastic:
-            nu_merit = min(_penalty_update(nu, opts, res, grad, d, p_data, pattern, viol), opts["penalty_max"])
+            nu_merit = min(
+                _penalty_update(nu, opts, res, grad, d, p_data, pattern, max(viol - viol_lin, 0.0), aug_curvature(d)),
+                opts["penalty_max"],
+            )
             if opts["globalization"] == "merit":
                 nu = nu_merit  # with the filter, nu is only the elastic QP's weight (and steering's)
         phi0 = f + nu_merit * viol
-        D = float(grad @ d) - nu_merit * (viol - res.slack)
+        D = float(grad @ d) - nu_merit * (viol - viol_lin)
         # ------------------------------------------------------------ line search
         check = StepTest(f, viol, float(grad @ d), phi0, D, nu_merit, float(opts["armijo"]), filt, theta_max, theta_min)
         accepted, soc_used, h_type = False, False, False
@@ -471,9 +517,13 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
             trace.append(
                 _row(it, f, phi0, 0.0, nu, tau, res, elastic, False, timer, tt0, t_it)
                 | _step_info(first_status, D, viol, d)
+                | {"viol1_lin": viol_lin, "qp_resolves": resolves}
             )
             if ls_failures > int(opts["max_line_search_failures"]):
-                status, raw = "error", "line search failed"
+                if acceptable and int(opts["acceptable_iter"]) > 0:  # no descent left at an acceptable point
+                    status, raw = "converged", f"acceptable level ({n_acceptable} iterations, then no descent)"
+                else:
+                    status, raw = "error", "line search failed"
                 break
             # an inexact QP step need not descend: solve the next QPs 100x more accurately; and
             # take shorter, safer steps
@@ -515,6 +565,7 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         trace.append(
             _row(it, f, phi0, step, nu, tau, res, elastic, soc_used, timer, tt0, t_it)
             | _step_info(first_status, D, viol, d)
+            | {"viol1_lin": viol_lin, "qp_resolves": resolves}
         )
     total = time.perf_counter() - t_start
     timings = dict(timer.t)
@@ -540,12 +591,40 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
     }
 
 
+def _project_linearised(nlp: NLP, g: np.ndarray, J, d: np.ndarray) -> np.ndarray:
+    """``d + delta`` with the least-norm ``delta`` that puts every equality row and every row the
+    linearisation violates on its bound: ``J_S delta = e_S``, ``e = clip(g + J d, lbg, ubg) - (g + J d)``.
+
+    A first-order QP solver meets its tolerance in absolute terms, so a short step can leave
+    linearised violations larger than the current violation; the merit function then sees no
+    descent. ``delta = J_S' (J_S J_S' + 1e-12 I)^-1 e_S`` (a sparse factorisation of the rows' Gram
+    matrix) removes them at the cost of a perturbation of the size of the residual.
+    """
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    r = g + J @ d
+    e = np.clip(r, nlp.lbg, nlp.ubg) - r
+    rows = np.flatnonzero((e != 0.0) | (nlp.lbg == nlp.ubg))
+    if not rows.size:
+        return d
+    Js = J[rows]
+    G = (Js @ Js.T + 1e-12 * sp.identity(rows.size)).tocsc()
+    try:
+        z = spla.splu(G).solve(e[rows])
+    except RuntimeError:  # singular Gram matrix: keep the QP's step
+        return d
+    return d + Js.T @ z
+
+
 def _step_info(first_status: str, D: float, viol: float, d: np.ndarray) -> dict:
     """The trace's record of an iteration's step (accepted or not)."""
     return {"qp_first": first_status, "dir_deriv": D, "viol1": viol, "step_inf": float(np.max(np.abs(d), initial=0.0))}
 
 
-def _penalty_update(nu, opts, res: QPResult, grad, d, p_data, pattern: Pattern, viol: float) -> float:
+def _penalty_update(
+    nu, opts, res: QPResult, grad, d, p_data, pattern: Pattern, viol: float, aug_curvature: float = 0.0
+) -> float:
     """The l1 penalty after a (non-elastic) QP step.
 
     ``nu_y = margin |y_g|_inf`` from the QP multipliers (exactness of the l1 merit, N&W 18.3);
@@ -569,7 +648,7 @@ def _penalty_update(nu, opts, res: QPResult, grad, d, p_data, pattern: Pattern, 
         return max(nu, opts["penalty_margin"] * float(np.max(np.abs(res.y_g), initial=0.0)))
     nu_d = 0.0
     if viol > 0.0:
-        dBd = float(d @ pattern.hess_times(p_data, d))
+        dBd = float(d @ pattern.hess_times(p_data, d)) - aug_curvature
         nu_d = opts["penalty_margin"] * max(float(grad @ d) + 0.5 * max(dBd, 0.0), 0.0) / (0.9 * viol)
     if rule == "descent":
         return max(nu, nu_d)

@@ -120,8 +120,9 @@ _OSQP_STATUS = {
 class OsqpQP:
     """The subproblem through OSQP 1.x: set up once per variant, then updated in place."""
 
-    def __init__(self, pattern: Pattern, settings: dict | None = None) -> None:
+    def __init__(self, pattern: Pattern, settings: dict | None = None, eps_rel_factor: float = 1.0) -> None:
         self.pat = pattern
+        self.eps_rel_factor = float(eps_rel_factor)  # solve(eps=e) sets eps_abs = e, eps_rel = factor * e
         self.settings = {
             "verbose": False,
             "polishing": True,
@@ -132,7 +133,7 @@ class OsqpQP:
         } | dict(settings or {})
         self._prob: dict[bool, object] = {}
         self._warm: dict[bool, tuple[np.ndarray, np.ndarray]] = {}
-        self.eps = self.settings["eps_abs"]
+        self.eps: dict[bool, float] = {}  # the tolerance each variant's instance was last given
 
     def _elastic_matrices(self, P: sp.csc_matrix, A: sp.csc_matrix) -> tuple[sp.csc_matrix, sp.csc_matrix]:
         """P_e = diag(P, 0), A_e = [[J, I, -I], [I, 0, 0], [0, I, 0], [0, 0, I]], built column by column."""
@@ -190,9 +191,9 @@ class OsqpQP:
         else:
             Ax = np.r_[a_data, self._slack_fill] if elastic else a_data
             prob.update(q=q_full, l=lo, u=hi, Px=p_data, Ax=Ax)
-        if eps is not None and eps != self.eps:
-            prob.update_settings(eps_abs=eps, eps_rel=eps)
-            self.eps = eps
+        if eps is not None and eps != self.eps.get(elastic):
+            prob.update_settings(eps_abs=eps, eps_rel=self.eps_rel_factor * eps)
+            self.eps[elastic] = eps
         if warm is not None:
             wx, wy = warm
             if elastic:
@@ -290,8 +291,9 @@ class ClarabelQP:
     ``z`` satisfy ``P d + q + A'z = 0``, so ``y = z`` on upper sides and ``-z`` on lower ones.
     """
 
-    def __init__(self, pattern: Pattern, settings: dict | None = None) -> None:
+    def __init__(self, pattern: Pattern, settings: dict | None = None, eps_rel_factor: float = 1.0) -> None:
         self.pat = pattern
+        self.eps_rel_factor = float(eps_rel_factor)  # solve(eps=e) sets eps_abs = e, eps_rel = factor * e
         self.settings = {"verbose": False, "tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9} | dict(
             settings or {}
         )
