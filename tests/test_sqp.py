@@ -150,8 +150,9 @@ def test_clipped_hessian_blocks_keep_the_positive_eigenvalues_and_floor_the_nega
 def test_hessian_model_variants_reach_the_same_kkt_point_of_hs71(opts):
     # the model B only shapes the steps: with the multipliers in B capped below HS71's own
     # (|lam| = 0.55, 0.16) or with clipped curvature, the run ends at the same KKT point
+    # (the acceptable-level stop is off: the full tolerances must be met)
     nlp = hs71()
-    res = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options=opts)
+    res = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options=opts | {"acceptable_iter": 0})
     assert res.status == "converged", res.raw_status
     np.testing.assert_allclose(res.x, [1.0, 4.7429994, 3.8211503, 1.3794082], atol=1e-5)
     assert independent_kkt(nlp, res.x, res.lam_g, res.lam_x) <= 1e-5
@@ -420,6 +421,7 @@ def test_penalty_rule_and_globalization_are_checked():
         ("hessian", "sr1"),
         ("negative_curvature", "flip"),
         ("hessian_multiplier_cap", 0.0),
+        ("prox_increase", 0.5),
     ):
         with pytest.raises(ValueError, match=key):
             get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={key: bad})

@@ -100,6 +100,7 @@ DEFAULTS: dict[str, Any] = {
     "negative_curvature": "mirror",  # a negative block eigenvalue w becomes max(|w|, floor) ("mirror") or the floor ("clip")
     "prox_init": 1e-2,  # proximal term mu I added to B: divided by 10 after a full step, x10 after a short one
     "prox_min": 1e-8,
+    "prox_increase": 3.0,  # factor on the proximal term after a backtracked step (a full step divides it by 10)
     "prox_max": 1e6,  # largest proximal term
     "osqp": {},  # extra OSQP settings
     "qp_fallback": "clarabel",  # re-solve an OSQP subproblem that ends max_iter / inaccurate / failed (None: off)
@@ -222,6 +223,8 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         raise ValueError(f"sqp option globalization: {opts['globalization']!r} is not 'merit' or 'filter'")
     if opts["negative_curvature"] not in ("mirror", "clip"):
         raise ValueError(f"sqp option negative_curvature: {opts['negative_curvature']!r} is not 'mirror' or 'clip'")
+    if not float(opts["prox_increase"]) >= 1:
+        raise ValueError(f"sqp option prox_increase: {opts['prox_increase']!r} must be >= 1")
     if not float(opts["hessian_multiplier_cap"]) > 0:
         raise ValueError(f"sqp option hessian_multiplier_cap: {opts['hessian_multiplier_cap']!r} must be > 0")
     if opts["qp"] not in ("osqp", "clarabel", "cvxpy"):
@@ -532,7 +535,11 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
             continue
         ls_failures = 0  # the limit counts consecutive failures
         # a full step lets the model be trusted more, a backtracked one less
-        prox = max(prox / 10, float(opts["prox_min"])) if alpha == 1.0 else min(10 * prox, float(opts["prox_max"]))
+        prox = (
+            max(prox / 10, float(opts["prox_min"]))
+            if alpha == 1.0
+            else min(float(opts["prox_increase"]) * prox, float(opts["prox_max"]))
+        )
         eps_scale = min(10 * eps_scale, 1.0) if alpha == 1.0 else eps_scale
         if np.isfinite(radius):  # l_inf trust region: grow after a full step, shrink to the accepted one
             step_inf = float(np.max(np.abs(d), initial=0.0))
