@@ -1,15 +1,22 @@
 """Positive definite Hessian models for the SQP's convex QP.
 
-* :class:`InertiaShift` (``hessian="exact"``): the exact Lagrangian Hessian ``H`` plus a
-  diagonal shift ``tau I``, with tau chosen by an inertia test in the manner of Ipopt
-  (Waechter & Biegler 2006, Alg. IC): try tau = 0, else start from a third of the last
+* :class:`ConvexifiedHessian` (``hessian="exact"``, the default): the exact Lagrangian
+  Hessian block by block, each small block's eigenvalues mirrored or clipped, optionally
+  after adding ``rho_b A_b'A_b`` for the equality rows inside the block
+  (:meth:`ConvexifiedHessian.attach_rows`); large components get a Gershgorin or an
+  inertia-tested shift.
+* :class:`InertiaShift`: ``H + tau I`` with tau chosen by an inertia test in the manner of
+  Ipopt (Waechter & Biegler 2006, Alg. IC): try tau = 0, else start from a third of the last
   successful shift (or ``tau_init``) and multiply by ``growth`` until ``H + tau I`` has a
   Cholesky-like factorisation with positive pivots. The test is a sparse LU of the
   symmetric matrix with diagonal pivoting only (SuperLU, ``diag_pivot_thresh = 0``, a
   symmetric fill-reducing ordering): then ``U = D L'`` and the signs of ``diag(U)`` are
   the inertia (Sylvester). A zero or negative pivot means "not positive definite".
+* :class:`BlockBFGS` (``hessian="block-bfgs"``): Powell-damped BFGS per small block.
 * :class:`DampedBFGS` (``hessian="bfgs"``): Powell-damped BFGS on the Lagrangian gradient
   differences, dense (n x n), so limited to ``max_variables``.
+* :class:`AugmentedHessian` (``convexify="augmented"``): ``H + rho J_A'J_A + tau I`` over the
+  whole matrix.
 """
 
 from __future__ import annotations

@@ -9,8 +9,15 @@ For ``min f(x) s.t. lbg <= g(x) <= ubg, lbx <= x <= ubx`` (CasADi's NLP form) it
    (``"block-bfgs"``, started from the convexified exact blocks), or one dense damped BFGS
    matrix (``"bfgs"``). ``hessian_multiplier_cap`` clips the ``lam_g`` used in ``H`` (a bounded
    ``B``, as the l1-merit SQP theory assumes; the KKT test uses the true multipliers).
+   With ``augment_equalities`` (default) each small block first gets ``rho_b A_b'A_b``, ``A_b``
+   the equality rows lying inside it (``ConvexifiedHessian.attach_rows``): the QP's solution is
+   unchanged, only the curvature in those rows' null space is modified, and the QP's
+   multipliers are corrected by ``rho J d``.
 2. QP (``solvers.sqp.qp``): the step ``d`` and multipliers ``y`` of the linearised problem;
    the OSQP tolerance is tightened with the KKT residual, ``eps = clip(0.1 r, eps_min, eps_max)``.
+   OSQP meets eps in absolute residuals, so with ``qp_projection`` (default) a least-norm
+   correction puts the equality rows and the rows the step violates back on their bounds
+   (``_project_linearised``); ``qp_resolves`` re-solves at eps/100 instead (default off).
    An OSQP solve that does not end ``solved`` (ADMM stalls on these degenerate QPs) is
    re-solved by Clarabel (``qp_fallback``; the trace records ``qp_fallback_from``). After
    ``qp_stalls`` consecutive stalls of a QP variant (plain or elastic) the next ``qp_skip``
@@ -26,7 +33,8 @@ For ``min f(x) s.t. lbg <= g(x) <= ubg, lbx <= x <= ubx`` (CasADi's NLP form) it
    feasibility QP shows removable.
 4. Line search on ``phi(x) = f(x) + nu |viol(g(x))|_1``: accept ``x + alpha d`` when
    ``phi(x + alpha d) <= phi(x) + armijo alpha D`` with ``D = grad f' d - nu (viol - viol_lin)``
-   (the directional derivative's upper bound; ``viol_lin`` is the elastic slack, 0 otherwise).
+   (the directional derivative's upper bound; ``viol_lin`` is the l1 violation of the
+   linearised rows at the step actually returned, elastic or not).
    A rejected full step first tries a second-order correction (the QP re-solved with the
    rows' curvature at ``x + d``). If alpha falls below ``min_step``, the QP tolerance is cut
    100x (an inexact QP step need not descend) and the proximal term raised (shorter steps),
@@ -35,6 +43,9 @@ For ``min f(x) s.t. lbg <= g(x) <= ubg, lbx <= x <= ubx`` (CasADi's NLP form) it
    With ``globalization="filter"`` the trial points are tested by the Waechter-Biegler filter
    instead (``StepTest``); when the filter rejects every step length, the same step is
    searched with the merit test and the filter is reset.
+   The proximal term ``mu`` is divided by 10 after a full step and multiplied by
+   ``prox_increase`` (3) after a backtracked one (with 10, half the steps backtracked on the
+   seed task pushed ``mu`` to its cap).
 5. Multipliers ``lam <- lam + alpha (y - lam)``, or the QP's ``y`` outright after a short step
    when it fits the KKT conditions at the new point better (the blend lags behind ``y``).
 
