@@ -109,7 +109,7 @@ DEFAULTS: dict[str, Any] = {
     "hessian_multiplier_cap": np.inf,  # the Hessian model uses lam_g clipped to +-this (a bounded B; inf: off)
     "augment_equalities": True,  # add rho_b A_b'A_b (the block's own equality rows) before modifying eigenvalues
     "negative_curvature": "mirror",  # a negative block eigenvalue w becomes max(|w|, floor) ("mirror") or the floor ("clip")
-    "prox_init": 1e-2,  # proximal term mu I added to B: divided by 10 after a full step, x10 after a short one
+    "prox_init": 1e-2,  # proximal term mu I added to B: divided by 10 after a full step, x prox_increase after a short one
     "prox_min": 1e-8,
     "prox_increase": 3.0,  # factor on the proximal term after a backtracked step (a full step divides it by 10)
     "prox_max": 1e6,  # largest proximal term
@@ -459,8 +459,9 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         # ------------------------------------------------------------ QP accuracy
         # OSQP meets eps in the residuals, so the step may violate the linearised rows by up to
         # eps each: near feasibility that is more than the violation itself, and the merit
-        # rejects the step. Re-solve the plain QP more accurately until the step removes 90 %
-        # of the linearised violation (or eps reaches qp_eps_min).
+        # rejects the step. With qp_resolves, re-solve the plain QP more accurately until the
+        # step removes 90 % of the linearised violation (or eps reaches qp_eps_min); with
+        # qp_projection (the default), correct the step by a least-norm projection.
         viol = _l1_violation(nlp, g)
         viol_lin = _l1_violation(nlp, g + J @ res.d) if m else 0.0
         resolves = 0
