@@ -196,6 +196,7 @@ class ConvexifiedHessian:
         self.shift = InertiaShift()
         self.tau = 0.0
         self.blocks, self.block_size = nb, s
+        self.aug_rows = 0  # equality rows per block, set by attach_rows (0: no augmentation)
 
     def attach_rows(self, J: sp.csc_matrix, rows: np.ndarray, rho_grid=(0.0, 0.1, 1.0, 10.0, 1e2, 1e3, 1e4)) -> None:
         """Augment each small block with the equality rows that lie inside it (see :meth:`mirrored`).
@@ -248,7 +249,7 @@ class ConvexifiedHessian:
         within twice that of the grid's largest (``row_rho`` records it per row).
         """
         D = self.small_blocks(H_data)
-        if J_data is not None and getattr(self, "aug_rows", 0):
+        if J_data is not None and self.aug_rows:
             nb, R, s = self.blocks, self.aug_rows, self.s
             A = np.zeros(nb * R * s)
             A[self.aug_flat] = J_data[self.aug_k]

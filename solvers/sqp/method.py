@@ -334,6 +334,10 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
     stalls = {False: 0, True: 0}  # consecutive OSQP stalls per variant (plain, elastic)
     skips = {False: 0, True: 0}  # solves of a variant left to go straight to the fallback
 
+    def row_rho() -> np.ndarray | None:
+        """rho per constraint row of the current row augmentation (None: not augmented)."""
+        return getattr(model, "row_rho", None) if opts["augment_equalities"] else None
+
     def solve_qp(p_data, lg, ug, elastic=False, eps=None, q=None, rho=None) -> QPResult:
         q = grad if q is None else q
         rho = nu if rho is None else rho
@@ -367,17 +371,17 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
                     skips[elastic], stalls[elastic] = int(opts["qp_skip"]), 0
                 if not ok:  # ADMM stalls on these degenerate subproblems: an interior-point solve
                     res = run_fallback(res.status) or res
-        row_rho = getattr(model, "row_rho", None) if opts["augment_equalities"] else None
-        if row_rho is not None and m and np.all(np.isfinite(res.d)):
-            res.y_g = res.y_g + row_rho * (J @ res.d)  # the multipliers of the QP without rho |A d|^2
+        rho_rows = row_rho()
+        if rho_rows is not None and m and np.all(np.isfinite(res.d)):
+            res.y_g = res.y_g + rho_rows * (J @ res.d)  # the multipliers of the QP without rho |A d|^2
         if isinstance(model, AugmentedHessian) and np.all(np.isfinite(res.d)):
             res.y_g, res.y_x = model.true_multipliers(res.y_g, res.y_x, J @ res.d if m else np.zeros(0), res.d)
         return res
 
     def aug_curvature(d: np.ndarray) -> float:
         """``d' (rho A'A) d``: the part of ``d'Bd`` that the row augmentation adds."""
-        row_rho = getattr(model, "row_rho", None) if opts["augment_equalities"] else None
-        return float(np.sum(row_rho * (J @ d) ** 2)) if row_rho is not None and m else 0.0
+        rho_rows = row_rho()
+        return float(np.sum(rho_rows * (J @ d) ** 2)) if rho_rows is not None and m else 0.0
 
     while True:
         kkt = kkt_residuals(nlp, x, grad, g, J if m else np.zeros((0, n)), lam_g, lam_x)
