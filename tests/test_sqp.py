@@ -149,8 +149,9 @@ def test_clipped_hessian_blocks_keep_the_positive_eigenvalues_and_floor_the_nega
 )
 def test_hessian_model_variants_reach_the_same_kkt_point_of_hs71(opts):
     # the model B only shapes the steps: with the multipliers in B capped below HS71's own
-    # (|lam| = 0.55, 0.16) or with clipped curvature, the run ends at the same KKT point
-    # (the acceptable-level stop is off: the full tolerances must be met)
+    # (|lam| = 0.55, 0.16), with clipped curvature, without the row augmentation or without the
+    # step projection, the run ends at the same KKT point (the acceptable-level stop is off:
+    # the full tolerances must be met)
     nlp = hs71()
     res = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options=opts | {"acceptable_iter": 0})
     assert res.status == "converged", res.raw_status

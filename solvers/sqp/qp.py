@@ -291,9 +291,8 @@ class ClarabelQP:
     ``z`` satisfy ``P d + q + A'z = 0``, so ``y = z`` on upper sides and ``-z`` on lower ones.
     """
 
-    def __init__(self, pattern: Pattern, settings: dict | None = None, eps_rel_factor: float = 1.0) -> None:
+    def __init__(self, pattern: Pattern, settings: dict | None = None) -> None:
         self.pat = pattern
-        self.eps_rel_factor = float(eps_rel_factor)  # solve(eps=e) sets eps_abs = e, eps_rel = factor * e
         self.settings = {"verbose": False, "tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9} | dict(
             settings or {}
         )
