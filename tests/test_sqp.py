@@ -423,6 +423,70 @@ def test_penalty_rule_and_globalization_are_checked():
         ("negative_curvature", "flip"),
         ("hessian_multiplier_cap", 0.0),
         ("prox_increase", 0.5),
+        ("second_order_correction", True),
+        ("steering_weight", 0.0),
+        ("elastic_weight", -1.0),
     ):
         with pytest.raises(ValueError, match=key):
             get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={key: bad})
+
+
+def maratos() -> NLP:
+    """Nocedal & Wright, Example 15.4: min 2(x1^2 + x2^2 - 1) - x1 s.t. x1^2 + x2^2 = 1; x* = (1, 0), lambda* = -3/2."""
+    x = ca.SX.sym("x", 2)
+    th = 0.3
+    return NLP(x=x, f=2 * (ca.sumsqr(x) - 1) - x[0], g=ca.sumsqr(x) - 1, lbg=0, ubg=0, x0=[np.cos(th), np.sin(th)])
+
+
+def test_projected_second_order_correction_removes_the_maratos_effect():
+    import scipy.sparse as sp
+
+    from solvers.sqp.method import _soc_projection
+
+    # on the circle, the Newton step of N&W 15.4 is d = (s^2, -s c): tangent, so c(x + d) = |d|^2 = s^2
+    # and the l1 merit rises however large the penalty; the correction puts x + d back on the circle
+    nlp = maratos()
+    c, s = nlp.x0
+    x, d = np.array([c, s]), np.array([s**2, -s * c])
+    J = sp.csc_matrix(np.array([[2 * c, 2 * s]]))
+    con = lambda z: float(z @ z - 1)  # noqa: E731
+    phi = lambda z: 2 * con(z) - z[0] + 2.0 * abs(con(z))  # noqa: E731 (nu = 2 > |lambda*|)
+    assert con(x + d) == pytest.approx(s**2) and phi(x + d) > phi(x)
+    d_soc = _soc_projection(nlp, x, np.zeros(1), np.array([con(x + d)]), J, d, np.array([-1.5]), 1e-9)
+    assert abs(con(x + d_soc)) < 0.05 * s**2 and phi(x + d_soc) < phi(x)
+    # in a run: without a correction the second step backtracks; with either kind it is taken in full
+    runs = {
+        soc: get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={"second_order_correction": soc, "prox_init": 0.0})
+        for soc in ("off", "qp", "projection")
+    }
+    for soc, res in runs.items():
+        assert res.status == "converged", (soc, res.raw_status)
+        np.testing.assert_allclose(res.x, [1.0, 0.0], atol=1e-7)
+    assert min(t["alpha"] for t in runs["off"].trace) < 1.0 and not any(t["soc"] for t in runs["off"].trace)
+    for soc in ("qp", "projection"):
+        assert all(t["alpha"] == 1.0 for t in runs[soc].trace) and any(t["soc"] for t in runs[soc].trace)
+
+
+def test_steering_weight_lets_the_feasibility_qp_see_removable_violation():
+    # rows 0 and 1 linearise to d2 = 0 and d2 = 2 at the start (2 units cannot be removed); row 2,
+    # x3 = 1, can be removed, but the objective's curvature in x3 is 2000: with slack weight 1 the
+    # steering rule's feasibility QP stops at d3 = 1/2000, sees nothing removable and keeps nu = 1
+    x = ca.SX.sym("x", 3)
+    nlp = NLP(
+        x=x,
+        f=1e3 * x[2] ** 2 + (x[0] - 2) ** 2,
+        g=ca.vertcat(x[1] - x[0] ** 2, x[1] + x[0] ** 2 - 2, x[2]),
+        lbg=[0, 0, 1],
+        ubg=[0, 0, 1],
+        x0=[0.0, 0.0, 0.0],
+    )
+    one = {
+        w: get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={"steering_weight": w, "max_iter": 1}) for w in (1.0, 1e6)
+    }
+    assert all(r.trace[0]["elastic"] for r in one.values())
+    assert one[1.0].trace[0]["penalty"] == 1.0 and one[1.0].x[2] < 1e-3
+    assert one[1e6].trace[0]["penalty"] >= 100.0 and one[1e6].x[2] > 0.3
+    for w in (1.0, 1e6):
+        res = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={"steering_weight": w})
+        assert res.status == "converged"
+        np.testing.assert_allclose(res.x, [1.0, 1.0, 1.0], atol=1e-7)

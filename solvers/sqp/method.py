@@ -89,13 +89,15 @@ DEFAULTS: dict[str, Any] = {
     "min_step": 1e-8,
     "trust_radius": np.inf,  # initial l_inf bound on the step (inf: line search only)
     "trust_radius_min": 1e-6,
-    "second_order_correction": True,
+    "second_order_correction": "qp",  # "projection" (least-norm, one sparse LU), "qp" (re-solve the QP) or "off"
     "max_line_search_failures": 4,
     "penalty_init": 1.0,
     "penalty_rule": "descent-decay",  # or "descent", "multipliers" (see _penalty_update)
     "penalty_margin": 1.5,
     "penalty_max": 1e12,
     "elastic_limit": 1e8,
+    "steering_weight": 1.0,  # slack weight of the steering rule's feasibility QP (min d'Bd/2 + w |slack|_1)
+    "elastic_weight": 1.0,  # least l1 weight nu of the elastic QP's slacks (SNOPT's "elastic weight" is 1e4)
     "qp_eps_max": 1e-4,
     "qp_eps_min": 1e-8,
     "qp_eps_rel": 1.0,  # OSQP's eps_rel = this x eps (its test: residual <= eps_abs + eps_rel * norms)
@@ -234,6 +236,13 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         raise ValueError(f"sqp option globalization: {opts['globalization']!r} is not 'merit' or 'filter'")
     if opts["negative_curvature"] not in ("mirror", "clip"):
         raise ValueError(f"sqp option negative_curvature: {opts['negative_curvature']!r} is not 'mirror' or 'clip'")
+    if opts["second_order_correction"] not in ("projection", "qp", "off"):
+        raise ValueError(
+            f"sqp option second_order_correction: {opts['second_order_correction']!r} is not 'projection', 'qp' or 'off'"
+        )
+    for key in ("steering_weight", "elastic_weight"):
+        if not float(opts[key]) > 0:
+            raise ValueError(f"sqp option {key}: {opts[key]!r} must be > 0")
     if not float(opts["prox_increase"]) >= 1:
         raise ValueError(f"sqp option prox_increase: {opts['prox_increase']!r} must be >= 1")
     if not float(opts["hessian_multiplier_cap"]) > 0:
@@ -442,13 +451,13 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         big = res.status in QP_OK and np.max(np.abs(res.y_g), initial=0.0) > opts["elastic_limit"]
         first_status = res.status + (" (multipliers too large)" if big else "")
         if res.status not in QP_OK or big or not np.all(np.isfinite(res.d)):
-            nu = max(nu, 1.0)
+            nu = max(nu, float(opts["elastic_weight"]))
             res = solve_qp(p_data, lg, ug, elastic=True, eps=eps)
             elastic = True
             # steering (Byrd, Nocedal & Waltz 2008): the least linearised violation reachable
             # in this model, then nu raised (x10, at most 3 times) until the step removes at
             # least a tenth of what is removable; no raise when nothing can be removed
-            feas = solve_qp(p_data, lg, ug, elastic=True, eps=eps, q=np.zeros(n), rho=1.0)
+            feas = solve_qp(p_data, lg, ug, elastic=True, eps=eps, q=np.zeros(n), rho=float(opts["steering_weight"]))
             if feas.status in QP_OK:
                 v0 = _l1_violation(nlp, g)
                 target = v0 - 0.1 * max(v0 - feas.slack, 0.0)
@@ -513,15 +522,20 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
                 )
                 if accepted:
                     break
-                if alpha == 1.0 and opts["second_order_correction"] and m and np.isfinite(ft):
-                    corr = gt - g - (J @ d)  # curvature of the rows along d
-                    rs = solve_qp(p_data, lg - corr, ug - corr, elastic=elastic, eps=eps)
-                    if rs.status in QP_OK and np.all(np.isfinite(rs.d)):
-                        xs = np.clip(x + rs.d, nlp.lbx, nlp.ubx)
+                soc = opts["second_order_correction"]
+                if alpha == 1.0 and soc != "off" and m and np.isfinite(ft) and np.all(np.isfinite(gt)):
+                    if soc == "projection":  # least-norm: J_S ds = (g + J d - g(x + d))_S, one sparse LU
+                        d_soc = _soc_projection(nlp, x, g, gt, J, d, res.y_g, eps)
+                    else:  # the QP re-solved with the rows' curvature along d
+                        corr = gt - g - (J @ d)
+                        rs = solve_qp(p_data, lg - corr, ug - corr, elastic=elastic, eps=eps)
+                        d_soc = rs.d if rs.status in QP_OK and np.all(np.isfinite(rs.d)) else None
+                    if d_soc is not None:
+                        xs = np.clip(x + d_soc, nlp.lbx, nlp.ubx)
                         fs, gs = eval_fg(xs)
                         ok, h_s = check(mode, fs, _l1_violation(nlp, gs) if np.all(np.isfinite(gs)) else math.inf, 1.0)
                         if ok:
-                            xt, ft, gt, d, accepted, soc_used, h_type = xs, fs, gs, rs.d, True, True, h_s
+                            xt, ft, gt, d, accepted, soc_used, h_type = xs, fs, gs, d_soc, True, True, h_s
                             break
                 alpha *= opts["backtrack"]
             if accepted:
@@ -638,6 +652,43 @@ def _project_linearised(nlp: NLP, g: np.ndarray, J, d: np.ndarray) -> np.ndarray
     except RuntimeError:  # singular Gram matrix: keep the QP's step
         return d
     return d + Js.T @ z
+
+
+def _soc_projection(nlp: NLP, x, g, g_trial, J, d, y_g, eps: float) -> np.ndarray | None:
+    """Second-order correction ``d + ds`` by a least-norm step (Nocedal & Wright 18.51), with
+    ``J_S ds = r_S - g(x + d)_S``: the rows ``S`` the QP step holds on a bound (equality rows,
+    rows within ``eps`` of a bound or with a nonzero multiplier) or leaves violated (elastic
+    QP) are moved back to their linearised values ``r = g + J d``, and the rows the trial
+    point violates to their nearest bound. Variables the step puts on a bound stay there.
+
+    The QP re-solve that SQP codes use instead needs the subproblem solved to well below the
+    correction's size (``|ds| ~ |d|^2``); with OSQP's tolerance it returns noise.
+    """
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    r = g + J @ d
+    lo, hi = nlp.lbg, nlp.ubg
+    tol = max(eps, 1e-9)
+    with np.errstate(invalid="ignore"):  # inf - inf on one-sided rows (masked by isfinite)
+        at_lo = np.isfinite(lo) & (r <= lo + tol * (1.0 + np.abs(lo)))
+        at_hi = np.isfinite(hi) & (r >= hi - tol * (1.0 + np.abs(hi)))
+    held = (lo == hi) | at_lo | at_hi | (y_g != 0.0)
+    target = np.where(held, np.clip(r, lo, hi), np.clip(g_trial, lo, hi))
+    target = np.where((r < lo) | (r > hi), r, target)  # the elastic step's violation stays (to first order)
+    rows = np.flatnonzero(held | (r < lo) | (r > hi) | (g_trial < lo) | (g_trial > hi))
+    if not rows.size:
+        return None
+    xd = x + d
+    free = ~((xd <= nlp.lbx) | (xd >= nlp.ubx))
+    Js = (J[rows] @ sp.diags(free.astype(float))).tocsr()
+    G = (Js @ Js.T + 1e-12 * sp.identity(rows.size)).tocsc()
+    try:
+        z = spla.splu(G).solve((target - g_trial)[rows])
+    except RuntimeError:  # singular Gram matrix
+        return None
+    ds = Js.T @ z
+    return d + ds if np.all(np.isfinite(ds)) else None
 
 
 def _step_info(first_status: str, D: float, viol: float, d: np.ndarray) -> dict:
