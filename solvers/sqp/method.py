@@ -30,13 +30,18 @@ For ``min f(x) s.t. lbg <= g(x) <= ubg, lbx <= x <= ubx`` (CasADi's NLP form) it
    multipliers, ``nu >= margin |y_g|_inf`` (``"multipliers"``, N&W 18.3);
    in elastic mode by steering (Byrd, Nocedal & Waltz 2008): nu x10 (at most 3 times per
    iteration) until the step removes a tenth of the linearised violation that the
-   feasibility QP shows removable.
+   feasibility QP (``min d'Bd/2 + steering_weight |slack|_1``) shows removable. With the
+   default weight 1 a stiff ``B`` hides removable violation (the QP trades it against
+   curvature); ``steering_weight = 1e6`` makes it the least linearised violation. The elastic
+   QP's weight starts at ``max(nu, elastic_weight)``.
 4. Line search on ``phi(x) = f(x) + nu |viol(g(x))|_1``: accept ``x + alpha d`` when
    ``phi(x + alpha d) <= phi(x) + armijo alpha D`` with ``D = grad f' d - nu (viol - viol_lin)``
    (the directional derivative's upper bound; ``viol_lin`` is the l1 violation of the
    linearised rows at the step actually returned, elastic or not).
-   A rejected full step first tries a second-order correction (the QP re-solved with the
-   rows' curvature at ``x + d``). If alpha falls below ``min_step``, the QP tolerance is cut
+   A rejected full step first tries a second-order correction: the QP re-solved with the
+   rows' curvature at ``x + d`` (``second_order_correction="qp"``, default), or a least-norm
+   correction that moves the rows the step holds back to their linearised values
+   (``"projection"``, ``_soc_projection``; exact where an OSQP re-solve returns noise). If alpha falls below ``min_step``, the QP tolerance is cut
    100x (an inexact QP step need not descend) and the proximal term raised (shorter steps),
    at most ``max_line_search_failures`` times in a row; then the
    run stops with ``raw_status="line search failed"``. No step is taken without the test.
