@@ -3,6 +3,7 @@
 Options (``DEFAULTS`` in ``solvers.sqp.method``): ``hessian = "exact" | "block-bfgs" | "bfgs"``,
 ``negative_curvature = "mirror" | "clip"``, ``augment_equalities``, ``hessian_multiplier_cap``,
 ``trust_radius``, ``qp_projection``, ``qp_resolves``, ``prox_increase``,
+``second_order_correction = "qp" | "projection" | "off"``, ``steering_weight``, ``elastic_weight``,
 ``qp = "osqp" | "clarabel" | "cvxpy"``, tolerances ``tol_pr, tol_du, tol_comp``, limits ``max_iter``,
 ``max_wall_time`` (s), ``penalty_rule = "descent-decay" | "descent" | "multipliers"``,
 ``globalization = "merit" | "filter"``, the OSQP stall rule ``qp_stalls, qp_skip`` and the

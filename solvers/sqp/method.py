@@ -41,7 +41,8 @@ For ``min f(x) s.t. lbg <= g(x) <= ubg, lbx <= x <= ubx`` (CasADi's NLP form) it
    A rejected full step first tries a second-order correction: the QP re-solved with the
    rows' curvature at ``x + d`` (``second_order_correction="qp"``, default), or a least-norm
    correction that moves the rows the step holds back to their linearised values
-   (``"projection"``, ``_soc_projection``; exact where an OSQP re-solve returns noise). If alpha falls below ``min_step``, the QP tolerance is cut
+   (``"projection"``, ``_soc_projection``; exact where an OSQP re-solve returns noise).
+   If alpha falls below ``min_step``, the QP tolerance is cut
    100x (an inexact QP step need not descend) and the proximal term raised (shorter steps),
    at most ``max_line_search_failures`` times in a row; then the
    run stops with ``raw_status="line search failed"``. No step is taken without the test.
