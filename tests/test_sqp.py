@@ -426,6 +426,7 @@ def test_penalty_rule_and_globalization_are_checked():
         ("second_order_correction", True),
         ("steering_weight", 0.0),
         ("elastic_weight", -1.0),
+        ("mirror_scale", 0.0),
     ):
         with pytest.raises(ValueError, match=key):
             get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={key: bad})
@@ -490,3 +491,16 @@ def test_steering_weight_lets_the_feasibility_qp_see_removable_violation():
         res = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={"steering_weight": w})
         assert res.status == "converged"
         np.testing.assert_allclose(res.x, [1.0, 1.0, 1.0], atol=1e-7)
+
+
+def test_mirror_scale_sets_the_curvature_given_to_negative_eigenvalues():
+    import scipy.sparse as sp
+
+    Q = np.array([[1.0, 1.0], [1.0, -1.0]]) / np.sqrt(2.0)  # eigenvectors of H
+    H = Q @ np.diag([2.0, -4.0]) @ Q.T
+    Hs = sp.csc_matrix(H)
+    for scale, expected in ((1.0, [2.0, 4.0]), (0.1, [2.0, 0.4])):
+        model = ConvexifiedHessian(Hs, mirror_scale=scale)
+        B = sp.coo_matrix((model.values(Hs.data), (model.rows, model.cols)), shape=(2, 2)).toarray()
+        B = B + np.triu(B, 1).T
+        np.testing.assert_allclose(Q.T @ B @ Q, np.diag(expected), atol=1e-12)

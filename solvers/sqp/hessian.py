@@ -104,8 +104,9 @@ class ConvexifiedHessian:
     The Hessian's sparsity graph splits into connected components (for Euler transcription
     of the pushing task: one per knot, <= 42 variables). A component of at most
     ``block_max`` variables is convexified exactly by eigenvalue modification,
-    ``V diag(max(|w|, floor)) V'`` (``negative="mirror"``) or ``V diag(max(w, floor)) V'``
-    (``"clip"``) (batched ``eigh`` over all such blocks, padded to one size);
+    ``V diag(max(|w|, floor)) V'`` (``negative="mirror"``; a negative ``w`` becomes
+    ``mirror_scale |w|``) or ``V diag(max(w, floor)) V'`` (``"clip"``) (batched ``eigh`` over
+    all such blocks, padded to one size);
     a larger component (collocation couples a whole trajectory) gets, with
     ``large="gershgorin"``, the per-variable shift to diagonal dominance
     ``delta_i = max(0, floor + sum_{j != i} |H_ij| - H_ii)`` (positive definite by
@@ -117,7 +118,13 @@ class ConvexifiedHessian:
     """
 
     def __init__(
-        self, H: sp.csc_matrix, block_max: int = 64, floor: float = 1e-8, large: str = "shift", negative: str = "mirror"
+        self,
+        H: sp.csc_matrix,
+        block_max: int = 64,
+        floor: float = 1e-8,
+        large: str = "shift",
+        negative: str = "mirror",
+        mirror_scale: float = 1.0,
     ) -> None:
         from scipy.sparse.csgraph import connected_components
 
@@ -125,8 +132,11 @@ class ConvexifiedHessian:
             raise ValueError(f"large: {large!r} is not 'shift' or 'gershgorin'")
         if negative not in ("mirror", "clip"):
             raise ValueError(f"negative: {negative!r} is not 'mirror' or 'clip'")
+        if not mirror_scale > 0:
+            raise ValueError(f"mirror_scale: {mirror_scale!r} must be > 0")
         n = H.shape[0]
         self.n, self.floor, self.large, self.negative = n, floor, large, negative
+        self.mirror_scale = float(mirror_scale)
         h = H.tocoo()  # same nonzero order as H.data
         graph = sp.csc_matrix((np.ones(h.nnz), (h.row, h.col)), shape=(n, n))
         ncomp, label = connected_components(graph, directed=False)
@@ -263,7 +273,9 @@ class ConvexifiedHessian:
             D = D + rho_b[:, None, None] * AtA
             self.row_rho = np.where(self.row_block >= 0, rho_b[self.row_block], 0.0)
         w, V = np.linalg.eigh(D)
-        w = np.maximum(np.abs(w) if self.negative == "mirror" else w, self.floor) + tau_floor
+        if self.negative == "mirror":  # a negative w becomes mirror_scale |w| (at least the floor)
+            w = np.where(w < 0.0, self.mirror_scale * np.abs(w), w)
+        w = np.maximum(w, self.floor) + tau_floor
         return np.einsum("bij,bj,bkj->bik", V, w, V, optimize=True)
 
     def values(

@@ -4,8 +4,8 @@ an l1 merit function with backtracking and second-order correction, and an elast
 For ``min f(x) s.t. lbg <= g(x) <= ubg, lbx <= x <= ubx`` (CasADi's NLP form) iterate:
 
 1. Hessian model ``B``: ``H = hess_x (f + lam_g' g)`` convexified per Hessian block
-   (``hessian="exact"``: negative eigenvalues mirrored, ``|w|``, or with
-   ``negative_curvature="clip"`` raised to the floor), a Powell-damped BFGS matrix per block
+   (``hessian="exact"``: negative eigenvalues mirrored and scaled, ``mirror_scale |w|``, or
+   with ``negative_curvature="clip"`` raised to the floor), a Powell-damped BFGS matrix per block
    (``"block-bfgs"``, started from the convexified exact blocks), or one dense damped BFGS
    matrix (``"bfgs"``). ``hessian_multiplier_cap`` clips the ``lam_g`` used in ``H`` (a bounded
    ``B``, as the l1-merit SQP theory assumes; the KKT test uses the true multipliers).
@@ -116,7 +116,8 @@ DEFAULTS: dict[str, Any] = {
     "hessian_floor": 1e-8,  # smallest eigenvalue of a convexified block
     "hessian_multiplier_cap": np.inf,  # the Hessian model uses lam_g clipped to +-this (a bounded B; inf: off)
     "augment_equalities": True,  # add rho_b A_b'A_b (the block's own equality rows) before modifying eigenvalues
-    "negative_curvature": "mirror",  # a negative block eigenvalue w becomes max(|w|, floor) ("mirror") or the floor ("clip")
+    "negative_curvature": "mirror",  # a negative block eigenvalue w becomes max(s |w|, floor) ("mirror") or the floor ("clip")
+    "mirror_scale": 0.1,  # s: the mirrored curvature's scale (1: |w|, the full mirror)
     "prox_init": 1e-2,  # proximal term mu I added to B: divided by 10 after a full step, x prox_increase after a short one
     "prox_min": 1e-8,
     "prox_increase": 3.0,  # factor on the proximal term after a backtracked step (a full step divides it by 10)
@@ -246,7 +247,7 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         raise ValueError(
             f"sqp option second_order_correction: {opts['second_order_correction']!r} is not 'projection', 'qp' or 'off'"
         )
-    for key in ("steering_weight", "elastic_weight"):
+    for key in ("steering_weight", "elastic_weight", "mirror_scale"):
         if not float(opts[key]) > 0:
             raise ValueError(f"sqp option {key}: {opts[key]!r} must be > 0")
     if not float(opts["prox_increase"]) >= 1:
@@ -278,6 +279,7 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         opts["qp_fallback"],
         opts["large_blocks"],
         opts["negative_curvature"],
+        float(opts["mirror_scale"]),
         bool(opts["augment_equalities"]),
         float(opts["qp_eps_rel"]),
         repr(sorted(opts["osqp"].items())),
@@ -293,6 +295,7 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
                 floor=float(opts["hessian_floor"]),
                 large=opts["large_blocks"],
                 negative=opts["negative_curvature"],
+                mirror_scale=float(opts["mirror_scale"]),
             )
             rows, cols = model.rows, model.cols
             if opts["augment_equalities"] and m:
