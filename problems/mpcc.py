@@ -97,6 +97,38 @@ class NLPFunctions:
         self.jac_pattern = self.jac_g.sparsity_out(0)
         self.hess_pattern = self.hess_lag.sparsity_out(0)
         self.counters = Counters()
+        self._nlp = nlp
+        self._supports: tuple[sp.csr_matrix, sp.csc_matrix] | None = None
+
+    def hessian_supports(self) -> tuple[sp.csr_matrix, sp.csc_matrix]:
+        """Structural second-order supports, computed once (no numerical evaluation).
+
+        Returns ``(rows, objective)``: ``rows`` (ng x nx, boolean CSR) marks in row k the
+        variables on which ``grad^2 g_k`` has a nonzero, i.e. those on which a Jacobian entry
+        ``dg_k/dx_i`` depends; ``objective`` (nx x nx, boolean CSC) is the sparsity of
+        ``grad^2 f``. The Lagrangian Hessian is ``grad^2 f + sum_k lam_k grad^2 g_k``, a sum
+        of elements each living on its support's clique.
+        """
+        if self._supports is None:
+            nlp, n, m = self._nlp, self._nlp.nx, self._nlp.ng
+            if m:
+                J = ca.jacobian(nlp.g, nlp.x)
+                dJ = ca.jacobian_sparsity(J.get_nz(False, ca.Slice()), nlp.x)  # Jacobian entry -> variables
+                jr, _ = J.sparsity().get_triplet()
+                r, c = dJ.get_triplet()
+                row_of_entry = np.asarray(jr, dtype=np.int64)[np.asarray(r, dtype=np.int64)]
+                rows = sp.csr_matrix(
+                    (np.ones(len(c), bool), (row_of_entry, np.asarray(c, dtype=np.int64))), shape=(m, n)
+                )
+                rows.sum_duplicates()
+                rows.data[:] = True
+            else:
+                rows = sp.csr_matrix((0, n), dtype=bool)
+            hf = ca.hessian(nlp.f, nlp.x)[0].sparsity()
+            hr, hc = hf.get_triplet()
+            obj = sp.csc_matrix((np.ones(len(hr), bool), (hr, hc)), shape=(n, n))
+            self._supports = (rows, obj)
+        return self._supports
 
     @staticmethod
     def _csc(m: ca.DM, pattern: ca.Sparsity) -> sp.csc_matrix:

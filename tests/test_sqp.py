@@ -368,6 +368,68 @@ def test_large_hessian_components_are_convexified(large):
         np.testing.assert_allclose(np.diag(Bd)[dominant], main[dominant])
 
 
+def test_hessian_supports_are_the_rows_second_order_variables():
+    x = ca.SX.sym("x", 4)
+    g = ca.vertcat(x[0] * x[1], ca.sin(x[2]) + x[0], x[3] + x[1])  # supports {0,1}, {2}, {} (linear)
+    nlp = NLP(x=x, f=x[3] ** 2 + x[0] * x[2], g=g, lbg=0, ubg=0)
+    rows, obj = nlp.functions.hessian_supports()
+    assert [sorted(rows[k].indices.tolist()) for k in range(3)] == [[0, 1], [2], []]
+    assert sorted(zip(*obj.nonzero())) == [(0, 2), (2, 0), (3, 3)]
+
+
+def collocation_seed_hessian():
+    from problems import build_pushing, load_scenario
+
+    nlp = build_pushing(load_scenario("seed"), transcription="collocation").nlp_part()
+    F, p = nlp.functions, nlp.p_value
+    H0 = F.hessian(nlp.x0, p, 1.0, np.zeros(nlp.ng))
+    return nlp, F, p, H0
+
+
+@pytest.mark.parametrize("negative", ["mirror", "clip"])
+def test_element_convexification_of_collocation_is_the_hessian_plus_psd(negative):
+    """Hermite-Simpson couples the whole trajectory into one Hessian component. Element by
+    element: the colour evaluations sum to the exact Hessian, and B - H is positive semidefinite
+    (every group only gains curvature), B positive definite, and B - H much smaller than the
+    Gershgorin shift gives. A convex Hessian (lam = 0: a sum of squares objective) comes back
+    as H + floor I."""
+    import scipy.sparse as sp
+
+    nlp, F, p, H0 = collocation_seed_hessian()
+    model = ConvexifiedHessian(
+        H0, block_max=64, large="elements", negative=negative, mirror_scale=0.1, supports=F.hessian_supports()
+    )
+    eb = model.elements
+    assert eb.groups > 1 and eb.s <= 64 and 2 <= eb.colours <= 10
+    rng = np.random.default_rng(3)
+    x = nlp.x0 + 0.1 * rng.standard_normal(nlp.nx)
+    lam = rng.standard_normal(nlp.ng)
+
+    def dense(vals, mod):
+        U = sp.coo_matrix((vals, (mod.rows, mod.cols)), shape=H0.shape).toarray()
+        return U + np.triu(U, 1).T
+
+    parts = [F.hessian(x, p, sg, lam * mk).data for sg, mk in eb.evaluations]
+    H = F.hessian(x, p, 1.0, lam)
+    np.testing.assert_allclose(np.sum(parts, axis=0), H.data, atol=1e-9)
+    B = dense(model.values(H.data, 0.0, parts=parts), model)
+    Hd = H.toarray()
+    assert np.linalg.eigvalsh(Hd).min() < -1.0  # the test is not vacuous
+    assert np.linalg.eigvalsh(B).min() > 0.0
+    assert np.linalg.eigvalsh(B - Hd).min() > -1e-8 * np.abs(Hd).max()
+    gersh = ConvexifiedHessian(H0, block_max=64, large="gershgorin")
+    Bg = dense(gersh.values(H.data, 0.0), gersh)
+    assert np.trace(B - Hd) < 0.5 * np.trace(Bg - Hd)
+    # on the large component, a positive semidefinite Hessian is left as it is (plus the floor)
+    parts0 = [F.hessian(x, p, sg, 0.0 * mk).data for sg, mk in eb.evaluations]
+    H0x = F.hessian(x, p, 1.0, np.zeros(nlp.ng)).toarray()
+    assert np.linalg.eigvalsh(H0x).min() > -1e-12
+    B0 = dense(model.values(np.sum(parts0, axis=0), 0.0, parts=parts0), model)
+    big = np.ix_(model.big_index, model.big_index)
+    assert model.big_index.size > 0.5 * nlp.nx
+    np.testing.assert_allclose(B0[big], H0x[big] + model.floor * np.eye(model.big_index.size), atol=1e-10)
+
+
 def test_osqp_failure_falls_back_to_clarabel_and_still_solves_hs71():
     nlp = hs71()
     res = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={"osqp": {"max_iter": 1}})  # ADMM cannot finish

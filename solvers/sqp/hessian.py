@@ -98,6 +98,160 @@ class DampedBFGS:
         self.B += np.outer(r, r) / float(s @ r) - np.outer(Bs, Bs) / sBs
 
 
+class ElementBlocks:
+    """Convexify a large Hessian component element by element (partially separable model).
+
+    The Lagrangian Hessian is a sum of elements, ``grad^2 f + sum_k lam_k grad^2 g_k``, each
+    living on the clique of its support (:meth:`problems.mpcc.NLPFunctions.hessian_supports`).
+    Constraint rows touching the component are ordered along a reverse Cuthill-McKee
+    numbering of the component and packed greedily into groups whose joint support has at
+    most ``block_max`` variables (a row with a larger support is a group of its own); the
+    objective's own connected components are packed the same way. Groups are coloured so
+    that groups of one colour share no variable, and one Hessian evaluation per colour, with
+    the multipliers of the other colours' rows set to zero, gives every group's Hessian
+    ``H_G`` separately (the objective is one more evaluation, ``sigma = 1, lam = 0``). Each
+    ``H_G`` is made positive semidefinite by eigenvalue modification (a negative ``w`` becomes
+    ``mirror_scale |w|``, or 0 with ``negative="clip"``) and the model is
+    ``sum_G V_G diag(w_G+) V_G' + (floor + tau_floor) I``, positive definite, on the union of
+    the groups' dense cliques. For a chain-like transcription (Hermite-Simpson collocation)
+    2-3 colours suffice.
+
+    ``evaluations`` lists the ``(sigma, row_mask)`` of the Hessian evaluations a caller makes;
+    their sum is the full Lagrangian Hessian, so small components can use it unchanged.
+    """
+
+    def __init__(
+        self,
+        n: int,
+        big_index: np.ndarray,
+        h_rows: np.ndarray,
+        h_cols: np.ndarray,
+        row_support: sp.csr_matrix,
+        objective_pattern: sp.csc_matrix,
+        block_max: int,
+    ) -> None:
+        from scipy.sparse.csgraph import connected_components, reverse_cuthill_mckee
+
+        big = np.zeros(n, bool)
+        big[big_index] = True
+        m = row_support.shape[0]
+        # ---- order the component's variables along its band (RCM)
+        kb = big[h_rows] & big[h_cols]
+        loc = -np.ones(n, dtype=np.int64)
+        loc[big_index] = np.arange(big_index.size)
+        graph = sp.csr_matrix((np.ones(int(kb.sum())), (loc[h_rows[kb]], loc[h_cols[kb]])), shape=(big_index.size,) * 2)
+        perm = reverse_cuthill_mckee(graph, symmetric_mode=True)
+        pos = np.full(n, np.iinfo(np.int64).max)
+        pos[big_index[perm]] = np.arange(perm.size)
+        # ---- constraint elements and objective elements (supports restricted to the component)
+        S = sp.csr_matrix(row_support, dtype=bool)
+        rows_support = [S.indices[S.indptr[k] : S.indptr[k + 1]] for k in range(m)]
+        rows_support = [sup[big[sup]] for sup in rows_support]
+        elem_rows = [k for k in range(m) if rows_support[k].size]
+        elem_rows.sort(key=lambda k: int(pos[rows_support[k]].min()))
+        O = sp.csr_matrix(objective_pattern, dtype=bool)
+        O = O[big_index][:, big_index]
+        ncomp, lab = connected_components(O, directed=False)
+        has = np.asarray(O.sum(axis=1)).ravel() > 0
+        obj_elems = [big_index[(lab == c) & has] for c in range(ncomp)]
+        obj_elems = [e for e in obj_elems if e.size]
+        obj_elems.sort(key=lambda e: int(pos[e].min()))
+
+        def pack(supports: list[np.ndarray]) -> list[tuple[list[int], np.ndarray]]:
+            groups: list[tuple[list[int], np.ndarray]] = []
+            cur: list[int] = []
+            cur_sup = np.zeros(0, dtype=np.int64)
+            for i, sup in enumerate(supports):
+                joint = np.union1d(cur_sup, sup)
+                if cur and joint.size > block_max:
+                    groups.append((cur, cur_sup))
+                    cur, joint = [], np.asarray(sup, dtype=np.int64)
+                cur, cur_sup = cur + [i], joint
+            if cur:
+                groups.append((cur, cur_sup))
+            return groups
+
+        con_groups = pack([rows_support[k] for k in elem_rows])
+        obj_groups = pack(obj_elems)
+        # ---- colour the constraint groups (greedy, in band order): one colour shares no variable
+        last_colour_of_var: dict[int, set[int]] = {}
+        colour = []
+        for _, sup in con_groups:
+            used: set[int] = set()
+            for v in sup.tolist():
+                used |= last_colour_of_var.get(v, set())
+            c = 0
+            while c in used:
+                c += 1
+            colour.append(c)
+            for v in sup.tolist():
+                last_colour_of_var.setdefault(v, set()).add(c)
+        ncol = max(colour, default=-1) + 1
+        # ---- evaluations: one per colour (rows of the other colours masked), then the objective
+        in_big_group = np.zeros(m, bool)
+        masks = [np.zeros(m, bool) for _ in range(ncol)]
+        for (members, _), c in zip(con_groups, colour):
+            idx = np.asarray([elem_rows[i] for i in members], dtype=np.int64)
+            masks[c][idx] = True
+            in_big_group[idx] = True
+        if ncol == 0:
+            masks = [np.zeros(m, bool)]
+        masks[0] |= ~in_big_group  # rows of the small components: their entries lie outside every group
+        self.evaluations: list[tuple[float, np.ndarray]] = [(0.0, mk) for mk in masks] + [(1.0, np.zeros(m, bool))]
+        supports = [sup for _, sup in con_groups] + [sup for _, sup in obj_groups]
+        group_eval = colour + [len(masks)] * len(obj_groups)
+        self.groups, self.colours = len(supports), ncol
+        self.s = s = max((sup.size for sup in supports), default=0)
+        self.group_sizes = np.asarray([sup.size for sup in supports], dtype=np.int64)
+        # ---- gather maps: H entry k of evaluation e -> slot of its group's padded block
+        self.gather: list[tuple[np.ndarray, np.ndarray]] = []
+        for e in range(len(self.evaluations)):
+            gid = -np.ones(n, dtype=np.int64)
+            lpos = np.zeros(n, dtype=np.int64)
+            for gidx, sup in enumerate(supports):
+                if group_eval[gidx] == e:
+                    gid[sup] = gidx
+                    lpos[sup] = np.arange(sup.size)
+            ke = np.flatnonzero(kb & (gid[h_rows] >= 0) & (gid[h_rows] == gid[h_cols]))
+            self.gather.append((ke, gid[h_rows[ke]] * s * s + lpos[h_rows[ke]] * s + lpos[h_cols[ke]]))
+        self.template = np.zeros((self.groups, s, s))
+        for gidx, sup in enumerate(supports):
+            pad = np.arange(sup.size, s)
+            self.template[gidx, pad, pad] = 1.0
+        # ---- scatter: the groups' upper triangles (and every diagonal) onto unique P entries
+        src, keys = [], []
+        for gidx, sup in enumerate(supports):
+            a, b = np.triu_indices(sup.size)
+            r, c = np.minimum(sup[a], sup[b]), np.maximum(sup[a], sup[b])
+            src.append(gidx * s * s + a * s + b)
+            keys.append(r * n + c)
+        keys.append(big_index * n + big_index)
+        allkeys = np.concatenate(keys) if keys else np.zeros(0, dtype=np.int64)
+        ukeys, inv = np.unique(allkeys, return_inverse=True)
+        nsrc = int(sum(x.size for x in src))
+        self.src = np.concatenate(src) if src else np.zeros(0, dtype=np.int64)
+        self.dst = inv[:nsrc]
+        self.rows, self.cols = ukeys // n, ukeys % n
+        self.diag = np.flatnonzero(self.rows == self.cols)
+        self.n_entries = ukeys.size
+
+    def values(
+        self, parts: list[np.ndarray], floor: float, tau_floor: float, negative: str, mirror_scale: float
+    ) -> np.ndarray:
+        """Entries (in ``rows, cols`` order) of ``sum_G V_G diag(w_G+) V_G' + (floor + tau_floor) I``;
+        ``parts[e]`` is the Hessian's data (full symmetric pattern) of evaluation ``e``."""
+        D = self.template.copy()
+        flat = D.reshape(-1)
+        for (ke, dest), data in zip(self.gather, parts):
+            flat[dest] = data[ke]
+        w, V = np.linalg.eigh(D)
+        w = np.where(w < 0.0, mirror_scale * np.abs(w) if negative == "mirror" else 0.0, w)
+        B = np.einsum("bij,bj,bkj->bik", V, w, V, optimize=True)
+        out = np.bincount(self.dst, weights=B.reshape(-1)[self.src], minlength=self.n_entries)
+        out[self.diag] += floor + tau_floor
+        return out
+
+
 class ConvexifiedHessian:
     """The exact Lagrangian Hessian made positive definite block by block, with a fixed pattern.
 
@@ -114,7 +268,8 @@ class ConvexifiedHessian:
     the inertia-tested uniform shift ``tau I`` of :class:`InertiaShift` (seed task, collocation:
     tau rose to 1e3 within 7 iterations and the steps shrank to 3e-3). The P pattern is
     the union of the dense upper triangles of the small blocks, the large components'
-    Hessian pattern and the diagonal, computed once.
+    Hessian pattern and the diagonal, computed once. ``large="elements"`` convexifies the
+    large components element by element instead (:class:`ElementBlocks`; needs ``supports``).
     """
 
     def __init__(
@@ -125,11 +280,14 @@ class ConvexifiedHessian:
         large: str = "shift",
         negative: str = "mirror",
         mirror_scale: float = 1.0,
+        supports: tuple[sp.csr_matrix, sp.csc_matrix] | None = None,
     ) -> None:
         from scipy.sparse.csgraph import connected_components
 
-        if large not in ("shift", "gershgorin"):
-            raise ValueError(f"large: {large!r} is not 'shift' or 'gershgorin'")
+        if large not in ("shift", "gershgorin", "elements"):
+            raise ValueError(f"large: {large!r} is not 'shift', 'gershgorin' or 'elements'")
+        if large == "elements" and supports is None:
+            raise ValueError("large='elements' needs supports=(row supports, objective pattern)")
         if negative not in ("mirror", "clip"):
             raise ValueError(f"negative: {negative!r} is not 'mirror' or 'clip'")
         if not mirror_scale > 0:
@@ -203,6 +361,12 @@ class ConvexifiedHessian:
         kfull = np.flatnonzero(big[h.row])
         self.big_full_k = kfull
         self.big_full_rc = (loc[h.row[kfull]], loc[h.col[kfull]])
+        self.elements: ElementBlocks | None = None
+        if large == "elements" and self.big_index.size:
+            eb = ElementBlocks(n, self.big_index, h.row, h.col, supports[0], supports[1], block_max)
+            self.elements = eb
+            self.rows = np.r_[self.rows[:n_small_entries], eb.rows]
+            self.cols = np.r_[self.cols[:n_small_entries], eb.cols]
         self.shift = InertiaShift()
         self.tau = 0.0
         self.blocks, self.block_size = nb, s
@@ -284,12 +448,14 @@ class ConvexifiedHessian:
         tau_floor: float = 0.0,
         blocks: np.ndarray | None = None,
         J_data: np.ndarray | None = None,
+        parts: list[np.ndarray] | None = None,
     ) -> np.ndarray:
         """P entries (in ``rows, cols`` order) of the convexified Hessian; sets ``self.tau``.
 
         ``blocks`` (positive definite, padded as :meth:`small_blocks`) replaces the mirrored
         small blocks (the block BFGS model); ``tau_floor`` is added to every diagonal entry;
-        ``J_data`` (the Jacobian's values) turns on the row augmentation of :meth:`mirrored`.
+        ``J_data`` (the Jacobian's values) turns on the row augmentation of :meth:`mirrored`;
+        ``parts`` (``large="elements"``) are the Hessian data of :attr:`ElementBlocks.evaluations`.
         """
         out = np.empty(self.rows.size)
         if self.blocks:
@@ -299,7 +465,13 @@ class ConvexifiedHessian:
                 out[: self.n_small_entries] = blocks.reshape(-1)[self.entry_flat]
                 out[: self.n_small_entries][self.small_diag] += tau_floor
         self.tau = 0.0
-        if self.big_index.size:
+        if self.elements is not None:
+            if parts is None:
+                raise ValueError("large='elements': values() needs the parts of `evaluations`")
+            out[self.n_small_entries :] = self.elements.values(
+                parts, self.floor, tau_floor, self.negative, self.mirror_scale
+            )
+        elif self.big_index.size:
             nbg = self.big_index.size
             Hb = sp.csc_matrix((H_data[self.big_full_k], self.big_full_rc), shape=(nbg, nbg))
             vals = np.r_[H_data[self.big_k], np.zeros(self.n_big_entries - self.big_k.size)]
@@ -347,10 +519,21 @@ class BlockBFGS:
     def tau(self) -> float:
         return self.conv.tau
 
-    def values(self, H_data: np.ndarray, tau_floor: float = 0.0) -> np.ndarray:
+    @property
+    def elements(self) -> ElementBlocks | None:
+        return self.conv.elements
+
+    def values(
+        self,
+        H_data: np.ndarray,
+        tau_floor: float = 0.0,
+        _blocks: None = None,
+        _J_data: None = None,
+        parts: list[np.ndarray] | None = None,
+    ) -> np.ndarray:
         if self.B is None and self.conv.blocks:
             self.B = self.conv.mirrored(H_data)
-        return self.conv.values(H_data, tau_floor, blocks=self.B)
+        return self.conv.values(H_data, tau_floor, blocks=self.B, parts=parts)
 
     def update(self, s: np.ndarray, y: np.ndarray) -> None:
         if self.B is None:

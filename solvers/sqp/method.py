@@ -112,7 +112,7 @@ DEFAULTS: dict[str, Any] = {
     "bfgs_max_variables": 1500,
     "convexify": "blocks",  # "blocks" (eigenvalues per Hessian block) or "augmented" (H + rho J_A'J_A + tau I)
     "block_max": 64,  # Hessian components up to this size are convexified by eigenvalue modification
-    "large_blocks": "gershgorin",  # Hessian components > block_max: "gershgorin" (per-variable shift) or "shift" (tau I)
+    "large_blocks": "gershgorin",  # components > block_max: "gershgorin" (per-variable shift), "shift" (tau I), "elements"
     "hessian_floor": 1e-8,  # smallest eigenvalue of a convexified block
     "hessian_multiplier_cap": np.inf,  # the Hessian model uses lam_g clipped to +-this (a bounded B; inf: off)
     "augment_equalities": True,  # add rho_b A_b'A_b (the block's own equality rows) before modifying eigenvalues
@@ -278,6 +278,8 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         opts["qp"],
         opts["qp_fallback"],
         opts["large_blocks"],
+        int(opts["block_max"]),
+        float(opts["hessian_floor"]),
         opts["negative_curvature"],
         float(opts["mirror_scale"]),
         bool(opts["augment_equalities"]),
@@ -296,6 +298,7 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
                 large=opts["large_blocks"],
                 negative=opts["negative_curvature"],
                 mirror_scale=float(opts["mirror_scale"]),
+                supports=F.hessian_supports() if opts["large_blocks"] == "elements" else None,
             )
             rows, cols = model.rows, model.cols
             if opts["augment_equalities"] and m:
@@ -433,11 +436,18 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         try:
             lam_h = np.clip(lam_g, -opts["hessian_multiplier_cap"], opts["hessian_multiplier_cap"])
             if exact and opts["convexify"] == "blocks":
-                H = timed("eval", F.hessian, x, p, 1.0, lam_h)
-                if opts["augment_equalities"] and m and opts["hessian"] == "exact":
-                    p_data = pattern.p_values(timed("convexify", model.values, H.data, prox, None, jac_data))
+                parts = None
+                if model.elements is not None:  # one evaluation per colour of element groups, then f
+                    parts = [
+                        timed("eval", F.hessian, x, p, sg, lam_h * mk).data for sg, mk in model.elements.evaluations
+                    ]
+                    h_data = np.sum(parts, axis=0)
                 else:
-                    p_data = pattern.p_values(timed("convexify", model.values, H.data, prox))
+                    h_data = timed("eval", F.hessian, x, p, 1.0, lam_h).data
+                aug = opts["augment_equalities"] and m and opts["hessian"] == "exact"
+                p_data = pattern.p_values(
+                    timed("convexify", model.values, h_data, prox, None, jac_data if aug else None, parts)
+                )
                 tau = model.tau
             elif exact:
                 H = timed("eval", F.hessian, x, p, 1.0, lam_h)
