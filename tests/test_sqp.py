@@ -430,6 +430,17 @@ def test_element_convexification_of_collocation_is_the_hessian_plus_psd(negative
     np.testing.assert_allclose(B0[big], H0x[big] + model.floor * np.eye(model.big_index.size), atol=1e-10)
 
 
+def test_element_model_solves_hs71_when_its_hessian_is_one_large_component():
+    nlp = hs71()
+    opts = {"large_blocks": "elements", "block_max": 2, "element_max": 3}
+    res = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options=opts)
+    assert res.status == "converged"
+    assert res.objective == pytest.approx(17.0140173, rel=1e-6)
+    assert independent_kkt(nlp, res.x, res.lam_g, res.lam_x) < 1e-5
+    # one Hessian evaluation per colour of constraint groups, plus the objective's
+    assert res.evaluations["hess_lag"] >= 2 * res.iterations
+
+
 def test_osqp_failure_falls_back_to_clarabel_and_still_solves_hs71():
     nlp = hs71()
     res = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={"osqp": {"max_iter": 1}})  # ADMM cannot finish
@@ -489,6 +500,8 @@ def test_penalty_rule_and_globalization_are_checked():
         ("steering_weight", 0.0),
         ("elastic_weight", -1.0),
         ("mirror_scale", 0.0),
+        ("large_blocks", "dense"),
+        ("element_max", 0),
     ):
         with pytest.raises(ValueError, match=key):
             get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={key: bad})

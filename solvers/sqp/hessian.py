@@ -281,6 +281,7 @@ class ConvexifiedHessian:
         negative: str = "mirror",
         mirror_scale: float = 1.0,
         supports: tuple[sp.csr_matrix, sp.csc_matrix] | None = None,
+        element_max: int | None = None,
     ) -> None:
         from scipy.sparse.csgraph import connected_components
 
@@ -363,7 +364,8 @@ class ConvexifiedHessian:
         self.big_full_rc = (loc[h.row[kfull]], loc[h.col[kfull]])
         self.elements: ElementBlocks | None = None
         if large == "elements" and self.big_index.size:
-            eb = ElementBlocks(n, self.big_index, h.row, h.col, supports[0], supports[1], block_max)
+            emax = block_max if element_max is None else int(element_max)
+            eb = ElementBlocks(n, self.big_index, h.row, h.col, supports[0], supports[1], emax)
             self.elements = eb
             self.rows = np.r_[self.rows[:n_small_entries], eb.rows]
             self.cols = np.r_[self.cols[:n_small_entries], eb.cols]

@@ -112,6 +112,7 @@ DEFAULTS: dict[str, Any] = {
     "bfgs_max_variables": 1500,
     "convexify": "blocks",  # "blocks" (eigenvalues per Hessian block) or "augmented" (H + rho J_A'J_A + tau I)
     "block_max": 64,  # Hessian components up to this size are convexified by eigenvalue modification
+    "element_max": 64,  # large_blocks="elements": most variables in one group of elements
     "large_blocks": "gershgorin",  # components > block_max: "gershgorin" (per-variable shift), "shift" (tau I), "elements"
     "hessian_floor": 1e-8,  # smallest eigenvalue of a convexified block
     "hessian_multiplier_cap": np.inf,  # the Hessian model uses lam_g clipped to +-this (a bounded B; inf: off)
@@ -254,6 +255,13 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         raise ValueError(f"sqp option prox_increase: {opts['prox_increase']!r} must be >= 1")
     if not float(opts["hessian_multiplier_cap"]) > 0:
         raise ValueError(f"sqp option hessian_multiplier_cap: {opts['hessian_multiplier_cap']!r} must be > 0")
+    if opts["large_blocks"] not in ("gershgorin", "shift", "elements"):
+        raise ValueError(
+            f"sqp option large_blocks: {opts['large_blocks']!r} is not 'gershgorin', 'shift' or 'elements'"
+        )
+    for key in ("block_max", "element_max"):
+        if not int(opts[key]) >= 1:
+            raise ValueError(f"sqp option {key}: {opts[key]!r} must be >= 1")
     if opts["qp"] not in ("osqp", "clarabel", "cvxpy"):
         raise ValueError(f"sqp option qp: {opts['qp']!r} is not 'osqp', 'clarabel' or 'cvxpy'")
     t_start = time.perf_counter()
@@ -279,6 +287,7 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         opts["qp_fallback"],
         opts["large_blocks"],
         int(opts["block_max"]),
+        int(opts["element_max"]),
         float(opts["hessian_floor"]),
         opts["negative_curvature"],
         float(opts["mirror_scale"]),
@@ -299,6 +308,7 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
                 negative=opts["negative_curvature"],
                 mirror_scale=float(opts["mirror_scale"]),
                 supports=F.hessian_supports() if opts["large_blocks"] == "elements" else None,
+                element_max=int(opts["element_max"]),
             )
             rows, cols = model.rows, model.cols
             if opts["augment_equalities"] and m:
