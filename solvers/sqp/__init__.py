@@ -1,7 +1,8 @@
 """``sqp``: the hand-written sparse SQP (``solvers.sqp.method``) behind the uniform backend signature.
 
 Options (``DEFAULTS`` in ``solvers.sqp.method``): ``hessian = "exact" | "block-bfgs" | "bfgs"``,
-``negative_curvature = "mirror" | "clip"``, ``augment_equalities``, ``hessian_multiplier_cap``,
+``negative_curvature = "mirror" | "clip"``, ``mirror_scale``, ``block_max``,
+``large_blocks = "gershgorin" | "shift" | "elements"``, ``element_max``, ``augment_equalities``, ``hessian_multiplier_cap``,
 ``trust_radius``, ``qp_projection``, ``qp_resolves``, ``prox_increase``,
 ``second_order_correction = "qp" | "projection" | "off"``, ``steering_weight``, ``elastic_weight``,
 ``qp = "osqp" | "clarabel" | "cvxpy"``, tolerances ``tol_pr, tol_du, tol_comp``, limits ``max_iter``,

@@ -12,7 +12,9 @@ For ``min f(x) s.t. lbg <= g(x) <= ubg, lbx <= x <= ubx`` (CasADi's NLP form) it
    With ``augment_equalities`` (default) each small block first gets ``rho_b A_b'A_b``, ``A_b``
    the equality rows lying inside it (``ConvexifiedHessian.attach_rows``): the QP's solution is
    unchanged, only the curvature in those rows' null space is modified, and the QP's
-   multipliers are corrected by ``rho J d``.
+   multipliers are corrected by ``rho J d``. Components larger than ``block_max`` get a
+   Gershgorin shift (``large_blocks="gershgorin"``), an inertia-tested ``tau I`` (``"shift"``)
+   or the element-by-element modification of ``ElementBlocks`` (``"elements"``).
 2. QP (``solvers.sqp.qp``): the step ``d`` and multipliers ``y`` of the linearised problem;
    the OSQP tolerance is tightened with the KKT residual, ``eps = clip(0.1 r, eps_min, eps_max)``.
    OSQP meets eps in absolute residuals, so with ``qp_projection`` (default) a least-norm
