@@ -105,7 +105,7 @@ class ElementBlocks:
     living on the clique of its support (:meth:`problems.mpcc.NLPFunctions.hessian_supports`).
     Constraint rows touching the component are ordered along a reverse Cuthill-McKee
     numbering of the component and packed greedily into groups whose joint support has at
-    most ``block_max`` variables (a row with a larger support is a group of its own); the
+    most ``element_max`` variables (a row with a larger support is a group of its own); the
     objective's own connected components are packed the same way. Groups are coloured so
     that groups of one colour share no variable, and one Hessian evaluation per colour, with
     the multipliers of the other colours' rows set to zero, gives every group's Hessian
@@ -113,8 +113,8 @@ class ElementBlocks:
     ``H_G`` is made positive semidefinite by eigenvalue modification (a negative ``w`` becomes
     ``mirror_scale |w|``, or 0 with ``negative="clip"``) and the model is
     ``sum_G V_G diag(w_G+) V_G' + (floor + tau_floor) I``, positive definite, on the union of
-    the groups' dense cliques. For a chain-like transcription (Hermite-Simpson collocation)
-    2-3 colours suffice.
+    the groups' dense cliques (the greedy colouring gives 7 colours on the seed task with
+    Hermite-Simpson collocation).
 
     ``evaluations`` lists the ``(sigma, row_mask)`` of the Hessian evaluations a caller makes;
     their sum is the full Lagrangian Hessian, so small components can use it unchanged.
@@ -128,7 +128,7 @@ class ElementBlocks:
         h_cols: np.ndarray,
         row_support: sp.csr_matrix,
         objective_pattern: sp.csc_matrix,
-        block_max: int,
+        element_max: int,
     ) -> None:
         from scipy.sparse.csgraph import connected_components, reverse_cuthill_mckee
 
@@ -163,7 +163,7 @@ class ElementBlocks:
             cur_sup = np.zeros(0, dtype=np.int64)
             for i, sup in enumerate(supports):
                 joint = np.union1d(cur_sup, sup)
-                if cur and joint.size > block_max:
+                if cur and joint.size > element_max:
                     groups.append((cur, cur_sup))
                     cur, joint = [], np.asarray(sup, dtype=np.int64)
                 cur, cur_sup = cur + [i], joint
@@ -174,18 +174,14 @@ class ElementBlocks:
         con_groups = pack([rows_support[k] for k in elem_rows])
         obj_groups = pack(obj_elems)
         # ---- colour the constraint groups (greedy, in band order): one colour shares no variable
-        last_colour_of_var: dict[int, set[int]] = {}
+        colours_of_var: dict[int, set[int]] = {}
         colour = []
         for _, sup in con_groups:
-            used: set[int] = set()
-            for v in sup.tolist():
-                used |= last_colour_of_var.get(v, set())
-            c = 0
-            while c in used:
-                c += 1
+            used = set().union(*(colours_of_var.get(v, set()) for v in sup.tolist()))
+            c = next(k for k in range(len(used) + 1) if k not in used)
             colour.append(c)
             for v in sup.tolist():
-                last_colour_of_var.setdefault(v, set()).add(c)
+                colours_of_var.setdefault(v, set()).add(c)
         ncol = max(colour, default=-1) + 1
         # ---- evaluations: one per colour (rows of the other colours masked), then the objective
         in_big_group = np.zeros(m, bool)
@@ -202,18 +198,17 @@ class ElementBlocks:
         group_eval = colour + [len(masks)] * len(obj_groups)
         self.groups, self.colours = len(supports), ncol
         self.s = s = max((sup.size for sup in supports), default=0)
-        self.group_sizes = np.asarray([sup.size for sup in supports], dtype=np.int64)
         # ---- gather maps: H entry k of evaluation e -> slot of its group's padded block
+        n_eval = len(self.evaluations)
+        gid = -np.ones((n_eval, n), dtype=np.int64)  # group of each variable, per evaluation
+        lpos = np.zeros((n_eval, n), dtype=np.int64)  # its place in that group
+        for gidx, sup in enumerate(supports):
+            gid[group_eval[gidx], sup] = gidx
+            lpos[group_eval[gidx], sup] = np.arange(sup.size)
         self.gather: list[tuple[np.ndarray, np.ndarray]] = []
-        for e in range(len(self.evaluations)):
-            gid = -np.ones(n, dtype=np.int64)
-            lpos = np.zeros(n, dtype=np.int64)
-            for gidx, sup in enumerate(supports):
-                if group_eval[gidx] == e:
-                    gid[sup] = gidx
-                    lpos[sup] = np.arange(sup.size)
-            ke = np.flatnonzero(kb & (gid[h_rows] >= 0) & (gid[h_rows] == gid[h_cols]))
-            self.gather.append((ke, gid[h_rows[ke]] * s * s + lpos[h_rows[ke]] * s + lpos[h_cols[ke]]))
+        for ge, le in zip(gid, lpos):
+            ke = np.flatnonzero(kb & (ge[h_rows] >= 0) & (ge[h_rows] == ge[h_cols]))
+            self.gather.append((ke, ge[h_rows[ke]] * s * s + le[h_rows[ke]] * s + le[h_cols[ke]]))
         self.template = np.zeros((self.groups, s, s))
         for gidx, sup in enumerate(supports):
             pad = np.arange(sup.size, s)
@@ -226,8 +221,7 @@ class ElementBlocks:
             src.append(gidx * s * s + a * s + b)
             keys.append(r * n + c)
         keys.append(big_index * n + big_index)
-        allkeys = np.concatenate(keys) if keys else np.zeros(0, dtype=np.int64)
-        ukeys, inv = np.unique(allkeys, return_inverse=True)
+        ukeys, inv = np.unique(np.concatenate(keys), return_inverse=True)
         nsrc = int(sum(x.size for x in src))
         self.src = np.concatenate(src) if src else np.zeros(0, dtype=np.int64)
         self.dst = inv[:nsrc]
@@ -525,14 +519,7 @@ class BlockBFGS:
     def elements(self) -> ElementBlocks | None:
         return self.conv.elements
 
-    def values(
-        self,
-        H_data: np.ndarray,
-        tau_floor: float = 0.0,
-        _blocks: None = None,
-        _J_data: None = None,
-        parts: list[np.ndarray] | None = None,
-    ) -> np.ndarray:
+    def values(self, H_data: np.ndarray, tau_floor: float = 0.0, parts: list[np.ndarray] | None = None) -> np.ndarray:
         if self.B is None and self.conv.blocks:
             self.B = self.conv.mirrored(H_data)
         return self.conv.values(H_data, tau_floor, blocks=self.B, parts=parts)

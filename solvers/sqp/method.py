@@ -273,9 +273,9 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
     timer = Timer()
     exact = opts["hessian"] in ("exact", "block-bfgs")  # the sparse block models (else: dense BFGS)
 
-    def timed(key, fn, *a):
+    def timed(key, fn, *a, **kw):
         t0 = time.perf_counter()
-        out = fn(*a)
+        out = fn(*a, **kw)
         timer.add(key, time.perf_counter() - t0)
         return out
 
@@ -457,9 +457,8 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
                 else:
                     h_data = timed("eval", F.hessian, x, p, 1.0, lam_h).data
                 aug = opts["augment_equalities"] and m and opts["hessian"] == "exact"
-                p_data = pattern.p_values(
-                    timed("convexify", model.values, h_data, prox, None, jac_data if aug else None, parts)
-                )
+                kw = {"J_data": jac_data} if aug else {}
+                p_data = pattern.p_values(timed("convexify", model.values, h_data, prox, parts=parts, **kw))
                 tau = model.tau
             elif exact:
                 H = timed("eval", F.hessian, x, p, 1.0, lam_h)
