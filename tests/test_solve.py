@@ -1,4 +1,4 @@
-"""End to end: the generic MPCC contract, and the seed task solved by Ipopt and validated."""
+"""End to end: the generic MPCC contract, and the seed task solved (Ipopt; our SQP where Ipopt fails) and validated."""
 
 import casadi as ca
 import numpy as np
@@ -49,11 +49,19 @@ def test_mpcc_rejects_mismatched_pairs():
 
 
 @pytest.mark.parametrize(
-    "transcription, friction",
-    [("euler", "seed"), ("euler", "complementarity"), ("collocation", "seed"), ("collocation", "complementarity")],
+    "transcription, friction, solver",
+    [
+        ("euler", "seed", "ipopt"),
+        ("euler", "complementarity", "ipopt"),
+        # Ipopt stops with local infeasibility at sigma = 1e-4 here (measured also under seed,
+        # smoothing, penalty, elastic-inf, kadrani, lin-fukushima);
+        # our SQP reaches a valid plan in about 5 minutes (issue 5, acceptance 1)
+        ("collocation", "seed", "sqp"),
+        ("collocation", "complementarity", "ipopt"),
+    ],
 )
-def test_seed_task_succeeds(transcription, friction):
-    rec = solve("seed", solver="ipopt", schedule="scholtes", transcription=transcription, friction=friction)
+def test_seed_task_succeeds(transcription, friction, solver):
+    rec = solve("seed", solver=solver, schedule="scholtes", transcription=transcription, friction=friction)
     m = rec.metrics
     assert rec.success, m["failed_checks"]
     assert m["constraint_violation"] <= 1e-6 and m["complementarity"] <= 1e-6
@@ -88,3 +96,35 @@ def test_huber_speed_is_exact_above_delta_and_c1():
     assert np.allclose([float(f(x**2)) for x in v], s)
     # sqrt smoothing is never exact: 0.986 of Coulomb's direction at 6 mm/s
     assert 6e-3 / smoothed_speed(6e-3**2, delta, "sqrt") == pytest.approx(0.9864, abs=1e-4)
+
+
+def test_seed_friction_rows_have_full_rank_while_sliding():
+    # v_i = d_i s_i with s_i = |v_i|_delta >= |v_i| already gives |d_i| <= 1, so the seed's row
+    # |d_i|^2 <= 1 is not written: with huber smoothing it would be active whenever |v_i| >= delta,
+    # and its gradient is then a combination of the other two rows' (LICQ and MFCQ fail, the
+    # multipliers have an unbounded ray: our SQP's reached 7e7 on the seed task)
+    from problems import build_pushing, load_scenario
+    from problems.pushing.model import SliderModel
+
+    sc = load_scenario("seed")
+    mp = build_pushing(sc, transcription="collocation", smoothing="huber")
+    n, j = 5, 10  # knot 5 is friction point 10 (knots and midpoints alternate)
+    x = mp.x0.copy()
+    X, D, S = mp.blocks["X"].start + 10 * n, mp.blocks["fdir"].start, mp.blocks["speed"].start
+    x[X : X + 10] = [0.03, 0.02, 0.3, -0.1, 0.0, 0.2, 0.1, 0.5, 0.0, 0.0]  # sliding and spinning
+    model = SliderModel(sc)
+    for i, v in enumerate(model.support_velocities(ca.DM(x[X : X + 10]))):
+        v = np.asarray(v, float).ravel()
+        s = np.linalg.norm(v)  # > delta = 1 mm/s: huber is |v| itself
+        assert s > 10 * 1e-3
+        x[D + 8 * j + 2 * i : D + 8 * j + 2 * i + 2], x[S + 4 * j + i] = v / s, s
+    rows = np.flatnonzero(np.array(mp.meta["row_labels"]) == f"friction[{j}]")
+    g = ca.Function("g", [mp.x], [mp.g])(x).full().ravel()
+    assert rows.size == 12 and np.max(np.abs(g[rows])) < 1e-12  # 2 + 1 rows per support point, all satisfied
+    J = ca.Function("J", [mp.x], [ca.jacobian(mp.g, mp.x)])(x).full()[rows]
+    assert np.linalg.matrix_rank(J) == 12  # LICQ holds on these rows
+    disk = np.zeros((4, mp.nx))  # the gradients of |d_i|^2 <= 1, active here (|d_i| = 1)
+    for i in range(4):
+        k = D + 8 * j + 2 * i
+        disk[i, k : k + 2] = 2 * x[k : k + 2]
+    assert np.linalg.matrix_rank(np.vstack([J, disk])) == 12  # they would add no rank: dependent

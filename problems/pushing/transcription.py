@@ -20,7 +20,17 @@ Table friction at support point i, ``f_i = -mu_t N_i d_i`` with direction variab
 ``d_i`` (world frame) tied to the point velocity v_i:
 
 * ``friction="seed"`` (seed VI.A): ``v_i = d_i s_i, |d_i|^2 <= 1, s_i = |v_i|_delta``. The
-  seed's ``|v_i|`` is not differentiable at 0. Exact alternatives were measured here and
+  row ``|d_i|^2 <= 1`` is implied (``|v|_delta >= |v|``, so ``|d_i| = |v_i| / s_i <= 1``). With
+  ``"sqrt"`` it is never active (``|d_i| < 1``) and is kept (dropping it too was measured: our
+  SQP's 120 s Euler runs went from 5/7 to 3/7 valid, Ipopt 7/7 either way). With ``"huber"`` it
+  is not written: it would be active whenever ``|v_i| >= delta``, and its gradient is
+  then ``-(2 / s_i) (vhat_i' grad(v_i - d_i s_i) + grad(s_i - |v_i|))``: LICQ and MFCQ fail and
+  the multipliers have an unbounded ray. With the row, on the seed task with collocation, our
+  SQP's multipliers on these rows reached 7e7 and their Hessian terms made every step tiny;
+  without it the SQP's run is valid. Ipopt on the seven scenarios with collocation (120 s):
+  1.3-3.6x fewer iterations, still 2/7 valid (translate and go_around; with the row, seed and
+  go_around). ``tests/test_solve.py`` checks the rank. The seed's ``|v_i|`` is not
+  differentiable at 0. Exact alternatives were measured here and
   fail: ``s_i^2 = |v_i|^2`` has a zero gradient at rest (Ipopt: singular steps at every
   stage), and ``s_i = d_i . v_i`` hides the unrelaxed complementarity ``s_i (1 - |d_i|^2) = 0``.
   So the seed formulation smooths the speed, ``d_i = v_i / |v_i|_delta`` (the regularised
@@ -270,7 +280,8 @@ def build(
             di, si = fdir[i, :].T, SPD[j, i]
             C.eq(vi - di * si)
             if friction == "seed":
-                C.add(ca.sumsqr(di), -np.inf, 1.0)
+                if smoothing == "sqrt":  # |d_i| < 1 strictly: the implied row is never active, kept
+                    C.add(ca.sumsqr(di), -np.inf, 1.0)
                 C.eq(si - smoothed_speed(ca.sumsqr(vi), speed_smoothing, smoothing))
             else:
                 C.pair(si, 1.0 - ca.sumsqr(di), f"friction[{j},{i}]")
