@@ -105,6 +105,7 @@ def test_seed_friction_rows_have_full_rank_while_sliding():
     # multipliers have an unbounded ray: our SQP's reached 7e7 on the seed task)
     from problems import build_pushing, load_scenario
     from problems.pushing.model import SliderModel
+    from problems.pushing.transcription import SPEED_SMOOTHING
 
     sc = load_scenario("seed")
     mp = build_pushing(sc, transcription="collocation", smoothing="huber")
@@ -115,8 +116,8 @@ def test_seed_friction_rows_have_full_rank_while_sliding():
     model = SliderModel(sc)
     for i, v in enumerate(model.support_velocities(ca.DM(x[X : X + 10]))):
         v = np.asarray(v, float).ravel()
-        s = np.linalg.norm(v)  # > delta = 1 mm/s: huber is |v| itself
-        assert s > 10 * 1e-3
+        s = np.linalg.norm(v)  # > delta: huber is |v| itself
+        assert s > 10 * SPEED_SMOOTHING
         x[D + 8 * j + 2 * i : D + 8 * j + 2 * i + 2], x[S + 4 * j + i] = v / s, s
     rows = np.flatnonzero(np.array(mp.meta["row_labels"]) == f"friction[{j}]")
     g = ca.Function("g", [mp.x], [mp.g])(x).full().ravel()

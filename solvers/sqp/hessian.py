@@ -43,6 +43,9 @@ def positive_definite(B: sp.csc_matrix, pivot_tol: float = 0.0) -> bool:
     return bool(np.all(d > pivot_tol * max(1.0, float(np.max(np.abs(d))))))
 
 
+LARGE_BLOCKS = ("gershgorin", "shift", "elements")  # models for Hessian components larger than block_max
+
+
 class InertiaShift:
     """``B = H + tau I`` with the smallest tau (on a geometric grid) that makes B positive definite."""
 
@@ -279,8 +282,8 @@ class ConvexifiedHessian:
     ) -> None:
         from scipy.sparse.csgraph import connected_components
 
-        if large not in ("shift", "gershgorin", "elements"):
-            raise ValueError(f"large: {large!r} is not 'shift', 'gershgorin' or 'elements'")
+        if large not in LARGE_BLOCKS:
+            raise ValueError(f"large: {large!r} is not one of {', '.join(LARGE_BLOCKS)}")
         if large == "elements" and supports is None:
             raise ValueError("large='elements' needs supports=(row supports, objective pattern)")
         if negative not in ("mirror", "clip"):

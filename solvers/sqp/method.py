@@ -80,7 +80,7 @@ from typing import Any
 import numpy as np
 
 from problems.mpcc import NLP
-from solvers.sqp.hessian import AugmentedHessian, BlockBFGS, ConvexifiedHessian, DampedBFGS
+from solvers.sqp.hessian import LARGE_BLOCKS, AugmentedHessian, BlockBFGS, ConvexifiedHessian, DampedBFGS
 from solvers.sqp.qp import ClarabelQP, CvxpyQP, OsqpQP, Pattern, QPResult
 
 DEFAULTS: dict[str, Any] = {
@@ -257,10 +257,8 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         raise ValueError(f"sqp option prox_increase: {opts['prox_increase']!r} must be >= 1")
     if not float(opts["hessian_multiplier_cap"]) > 0:
         raise ValueError(f"sqp option hessian_multiplier_cap: {opts['hessian_multiplier_cap']!r} must be > 0")
-    if opts["large_blocks"] not in ("gershgorin", "shift", "elements"):
-        raise ValueError(
-            f"sqp option large_blocks: {opts['large_blocks']!r} is not 'gershgorin', 'shift' or 'elements'"
-        )
+    if opts["large_blocks"] not in LARGE_BLOCKS:
+        raise ValueError(f"sqp option large_blocks: {opts['large_blocks']!r} is not one of {', '.join(LARGE_BLOCKS)}")
     for key in ("block_max", "element_max"):
         if not int(opts[key]) >= 1:
             raise ValueError(f"sqp option {key}: {opts[key]!r} must be >= 1")
