@@ -460,6 +460,44 @@ def test_osqp_failure_falls_back_to_clarabel_and_still_solves_hs71():
     assert off.status != "converged" or not np.isclose(off.objective, 17.0140173, rtol=1e-6)
 
 
+def test_an_unpolished_osqp_solution_is_resolved_by_the_fallback():
+    """OSQP's ``solved`` without a successful polish is only ADMM-accurate: with
+    ``qp_require_polish`` (default) it goes to Clarabel like a stall; without, it is used."""
+    nlp = hs71()
+    default = get("sqp").solve(nlp, nlp.x0, nlp.p_value)
+    F, x = nlp.functions, default.x + 0.01  # near the solution: the linearisation is feasible
+    qp = OsqpQP(Pattern(*np.triu_indices(nlp.nx), F.jacobian(x, nlp.p_value)))
+    g = F.constraints(x, nlp.p_value)
+    args = (
+        np.eye(nlp.nx)[np.triu_indices(nlp.nx)],
+        F.gradient(x, nlp.p_value),
+        F.jacobian(x, nlp.p_value).data,
+        nlp.lbg - g,
+        nlp.ubg - g,
+        nlp.lbx - x,
+        nlp.ubx - x,
+    )
+    polished = qp.solve(*args, eps=1e-6)
+    assert polished.status == "solved" and polished.polished
+    unpolished = OsqpQP(qp.pat, {"polishing": False}).solve(*args, eps=1e-6)
+    assert unpolished.status == "solved" and not unpolished.polished
+    assert [t["qp_fallback_from"] for t in default.trace[:-1]] == [""] * (len(default.trace) - 1)  # all polished
+    res = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={"osqp": {"polishing": False}})
+    sources = [t["qp_fallback_from"] for t in res.trace[:-1]]
+    assert sources[:2] == ["unpolished", "unpolished"] and sources[2] == "skipped"  # the stall rule applies
+    kept = get("sqp").solve(
+        nlp, nlp.x0, nlp.p_value, options={"osqp": {"polishing": False}, "qp_require_polish": False}
+    )
+    assert "unpolished" not in [t["qp_fallback_from"] for t in kept.trace]
+    for r in (default, res, kept):
+        assert r.status == "converged" and r.objective == pytest.approx(17.0140173, rel=1e-6)
+    # OSQP failing again right after a skip period doubles the next one (1, 2, 4, ... solves)
+    rb = rosenbrock()
+    back = get("sqp").solve(rb, rb.x0, rb.p_value, options={"osqp": {"polishing": False}, "qp_skip": 1})
+    marks = "".join(t["qp_fallback_from"][0] for t in back.trace[:-1])
+    assert marks.startswith("uusussussssu") and back.status == "converged"
+
+
 def test_acceptable_level_stops_a_run_whose_tolerances_cannot_be_met():
     nlp = hs71()
     strict = {"tol_du": 0.0, "max_iter": 200}  # stationarity exactly zero: never met in floating point

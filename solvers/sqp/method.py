@@ -20,10 +20,19 @@ For ``min f(x) s.t. lbg <= g(x) <= ubg, lbx <= x <= ubx`` (CasADi's NLP form) it
    OSQP meets eps in absolute residuals, so with ``qp_projection`` (default) a least-norm
    correction puts the equality rows and the rows the step violates back on their bounds
    (``_project_linearised``); ``qp_resolves`` re-solves at eps/100 instead (default off).
-   An OSQP solve that does not end ``solved`` (ADMM stalls on these degenerate QPs) is
-   re-solved by Clarabel (``qp_fallback``; the trace records ``qp_fallback_from``). After
+   An OSQP solve that does not end ``solved`` (ADMM stalls on these degenerate QPs), or with
+   ``qp_require_polish`` (default) ends ``solved`` but unpolished, is re-solved by Clarabel
+   (``qp_fallback``; the trace records ``qp_fallback_from``, ``"unpolished"`` for the latter).
+   Why unpolished counts: the relaxed pushing QPs are nearly flat in the contact variables
+   (curvature 1e-8 ... 1e-6 along the difference of two solutions), OSQP's polish fails on
+   almost all of them, and its ADMM point then differs from the QP's solution by 2 ... 100 % of
+   the step even at eps = 1e-6 (measured on sampled iterates of the rectangle task); with those
+   steps the SQP crawled (rectangle, first stage: 1000 iterations, objective 0.2206, where
+   exact QP solutions reach 0.2032 and the KKT tolerances in 608). After
    ``qp_stalls`` consecutive stalls of a QP variant (plain or elastic) the next ``qp_skip``
-   solves of it go to Clarabel directly (``qp_fallback_from = "skipped"``), then OSQP again.
+   solves of it go to Clarabel directly (``qp_fallback_from = "skipped"``), then OSQP again;
+   when that first OSQP solve fails too, the next skip period is twice as long (at most
+   ``QP_SKIP_GROWTH`` x ``qp_skip``), and a clean OSQP solve resets it.
    If the QP is infeasible, fails, or its multipliers exceed ``elastic_limit``, the elastic
    QP (l1-relaxed rows, weight rho = nu) is solved instead; it always has a solution.
 3. Penalty (``_penalty_update``): by default ``nu >= margin (grad f'd + d'Bd/2) / (0.9 |c|_1)``
@@ -129,12 +138,14 @@ DEFAULTS: dict[str, Any] = {
     "qp_fallback": "clarabel",  # re-solve an OSQP subproblem that ends max_iter / inaccurate / failed (None: off)
     "qp_stalls": 2,  # after this many consecutive OSQP stalls of a QP variant (0: never) ...
     "qp_skip": 5,  # ... the next this many solves of that variant go straight to the fallback
+    "qp_require_polish": True,  # an OSQP "solved" whose polish failed counts as a stall (re-solved by the fallback)
     "acceptable_iter": 10,  # stop ("acceptable level") after this many consecutive acceptable iterates
     "acceptable_pr": 1e-8,
     "acceptable_du": 1e-4,  # times s_d
     "acceptable_comp": 1e-6,  # times s_d
 }
 QP_OK = ("solved", "solved_inaccurate")
+QP_SKIP_GROWTH = 16  # a skip period doubles while OSQP fails right after one, up to this many times qp_skip
 GAMMA_TH, GAMMA_F = 1e-5, 1e-5  # filter margins (Waechter & Biegler 2006)
 PENALTY_RULES = ("descent-decay", "descent", "multipliers")
 HESSIANS = ("exact", "block-bfgs", "bfgs")
@@ -364,6 +375,8 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
     fallbacks = 0
     stalls = {False: 0, True: 0}  # consecutive OSQP stalls per variant (plain, elastic)
     skips = {False: 0, True: 0}  # solves of a variant left to go straight to the fallback
+    skip_len = {False: int(opts["qp_skip"]), True: int(opts["qp_skip"])}  # doubled while OSQP keeps failing
+    retry = {False: False, True: False}  # the next OSQP solve of a variant is the first after a skip period
 
     def row_rho() -> np.ndarray | None:
         """rho per constraint row of the current row augmentation (None: not augmented)."""
@@ -390,18 +403,27 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
             # OSQP stalled on the last solves of this variant: go straight to the fallback and
             # try OSQP again after ``qp_skip`` solves (each stall costs OSQP's max_iter ADMM steps)
             skips[elastic] -= 1
+            retry[elastic] = skips[elastic] == 0
             res = run_fallback("skipped")
         if res is None:
             res = qp.solve(*args, elastic=elastic, rho=rho, eps=eps, warm=warm)
             timer.add("qp_setup", res.setup_time)
             timer.add("qp_solve", res.solve_time)
-            ok = res.status == "solved" and np.all(np.isfinite(res.d))
+            exact_enough = res.polished or not opts["qp_require_polish"]
+            ok = res.status == "solved" and exact_enough and np.all(np.isfinite(res.d))
             if fallback is not None:
-                stalls[elastic] = 0 if ok else stalls[elastic] + 1
-                if stalls[elastic] >= int(opts["qp_stalls"]) > 0:
-                    skips[elastic], stalls[elastic] = int(opts["qp_skip"]), 0
-                if not ok:  # ADMM stalls on these degenerate subproblems: an interior-point solve
-                    res = run_fallback(res.status) or res
+                if ok:
+                    stalls[elastic], skip_len[elastic] = 0, int(opts["qp_skip"])
+                elif retry[elastic] and int(opts["qp_stalls"]) > 0:  # failed again right after a skip period
+                    skip_len[elastic] = min(2 * skip_len[elastic], QP_SKIP_GROWTH * int(opts["qp_skip"]))
+                    skips[elastic], stalls[elastic] = skip_len[elastic], 0
+                else:
+                    stalls[elastic] += 1
+                    if stalls[elastic] >= int(opts["qp_stalls"]) > 0:
+                        skips[elastic], stalls[elastic] = skip_len[elastic], 0
+                retry[elastic] = False
+                if not ok:  # ADMM stalls (or stops unpolished) on these degenerate subproblems: interior point
+                    res = run_fallback(res.status if res.status != "solved" else "unpolished") or res
         rho_rows = row_rho()
         if rho_rows is not None and m and np.all(np.isfinite(res.d)):
             res.y_g = res.y_g + rho_rows * (J @ res.d)  # the multipliers of the QP without rho |A d|^2

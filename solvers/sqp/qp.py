@@ -43,6 +43,7 @@ class QPResult:
     setup_time: float  # s: pattern mapping, setup or update, warm start
     solve_time: float  # s: inside the QP solver
     fallback_from: str = ""  # status of the OSQP solve this result replaced ("" if none)
+    polished: bool = True  # OSQP: its polish (the active-set KKT solve) succeeded; other solvers: True
 
 
 def _ordered(rows: np.ndarray, cols: np.ndarray, shape: tuple[int, int]) -> tuple[sp.csc_matrix, np.ndarray]:
@@ -208,7 +209,10 @@ class OsqpQP:
         x = np.asarray(res.x, float) if res.x is not None else np.full(n, np.nan)
         y = np.asarray(res.y, float) if res.y is not None else np.full(m + n, np.nan)
         slack = float(np.sum(x[n:])) if elastic else 0.0
-        return QPResult(status, x[:n], y[:m], y[m : m + n], slack, int(res.info.iter), t1 - t0, t2 - t1)
+        polished = int(res.info.status_polish) == 1  # OSQP_POLISH_SUCCESS (2: no active set, -1/-2: failed)
+        return QPResult(
+            status, x[:n], y[:m], y[m : m + n], slack, int(res.info.iter), t1 - t0, t2 - t1, polished=polished
+        )
 
 
 class CvxpyQP:
