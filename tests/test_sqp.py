@@ -489,6 +489,10 @@ def test_an_unpolished_osqp_solution_is_resolved_by_the_fallback():
         nlp, nlp.x0, nlp.p_value, options={"osqp": {"polishing": False}, "qp_require_polish": False}
     )
     assert "unpolished" not in [t["qp_fallback_from"] for t in kept.trace]
+    # "auto" (default) requires the polish only when no Hessian block is too large to convexify exactly
+    shifted = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={"osqp": {"polishing": False}, "block_max": 2})
+    assert "unpolished" not in [t["qp_fallback_from"] for t in shifted.trace]
+    assert shifted.status == "converged" and shifted.objective == pytest.approx(17.0140173, rel=1e-6)
     for r in (default, res, kept):
         assert r.status == "converged" and r.objective == pytest.approx(17.0140173, rel=1e-6)
     # OSQP failing again right after a skip period doubles the next one (1, 2, 4, ... solves)

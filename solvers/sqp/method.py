@@ -21,14 +21,19 @@ For ``min f(x) s.t. lbg <= g(x) <= ubg, lbx <= x <= ubx`` (CasADi's NLP form) it
    correction puts the equality rows and the rows the step violates back on their bounds
    (``_project_linearised``); ``qp_resolves`` re-solves at eps/100 instead (default off).
    An OSQP solve that does not end ``solved`` (ADMM stalls on these degenerate QPs), or with
-   ``qp_require_polish`` (default) ends ``solved`` but unpolished, is re-solved by Clarabel
+   ``qp_require_polish`` ends ``solved`` but unpolished, is re-solved by Clarabel
    (``qp_fallback``; the trace records ``qp_fallback_from``, ``"unpolished"`` for the latter).
    Why unpolished counts: the relaxed pushing QPs are nearly flat in the contact variables
    (curvature 1e-8 ... 1e-6 along the difference of two solutions), OSQP's polish fails on
    almost all of them, and its ADMM point then differs from the QP's solution by 2 ... 100 % of
    the step even at eps = 1e-6 (measured on sampled iterates of the rectangle task); with those
    steps the SQP crawled (rectangle, first stage: 1000 iterations, objective 0.2206, where
-   exact QP solutions reach 0.2032 and the KKT tolerances in 608). After
+   exact QP solutions reach 0.2032 and the KKT tolerances in 608). The default ``"auto"``
+   requires the polish when every Hessian block is eigenvalue-convexified (Euler, MacMPEC),
+   not when large blocks get a shift (collocation): there, exact solutions of the shifted
+   model made the seed task's first stage run to max_iter (1000 iterations, 65 s, objective
+   0.1785) where the unpolished steps ended it in 139 (11 s, 0.2084), and the schedule that
+   was valid in 299 s had not finished after 900 s. After
    ``qp_stalls`` consecutive stalls of a QP variant (plain or elastic) the next ``qp_skip``
    solves of it go to Clarabel directly (``qp_fallback_from = "skipped"``), then OSQP again;
    when that first OSQP solve fails too, the next skip period is twice as long (at most
@@ -138,7 +143,8 @@ DEFAULTS: dict[str, Any] = {
     "qp_fallback": "clarabel",  # re-solve an OSQP subproblem that ends max_iter / inaccurate / failed (None: off)
     "qp_stalls": 2,  # after this many consecutive OSQP stalls of a QP variant (0: never) ...
     "qp_skip": 5,  # ... the next this many solves of that variant go straight to the fallback
-    "qp_require_polish": True,  # an OSQP "solved" whose polish failed counts as a stall (re-solved by the fallback)
+    "qp_require_polish": "auto",  # an OSQP "solved" whose polish failed counts as a stall (re-solved by the
+    # fallback): True, False, or "auto" (True when every Hessian block is eigenvalue-convexified, no large blocks)
     "acceptable_iter": 10,  # stop ("acceptable level") after this many consecutive acceptable iterates
     "acceptable_pr": 1e-8,
     "acceptable_du": 1e-4,  # times s_d
@@ -273,6 +279,8 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
     for key in ("block_max", "element_max"):
         if not int(opts[key]) >= 1:
             raise ValueError(f"sqp option {key}: {opts[key]!r} must be >= 1")
+    if opts["qp_require_polish"] not in (True, False, "auto"):
+        raise ValueError(f"sqp option qp_require_polish: {opts['qp_require_polish']!r} is not True, False or 'auto'")
     if opts["qp"] not in ("osqp", "clarabel", "cvxpy"):
         raise ValueError(f"sqp option qp: {opts['qp']!r} is not 'osqp', 'clarabel' or 'cvxpy'")
     t_start = time.perf_counter()
@@ -378,6 +386,11 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
     skip_len = {False: int(opts["qp_skip"]), True: int(opts["qp_skip"])}  # doubled while OSQP keeps failing
     retry = {False: False, True: False}  # the next OSQP solve of a variant is the first after a skip period
 
+    require_polish = opts["qp_require_polish"]
+    if require_polish == "auto":  # exact QP solutions of the exact (block-convexified) model; not of a shifted one
+        conv = getattr(model, "conv", model)
+        require_polish = isinstance(conv, ConvexifiedHessian) and conv.big_index.size == 0
+
     def row_rho() -> np.ndarray | None:
         """rho per constraint row of the current row augmentation (None: not augmented)."""
         return getattr(model, "row_rho", None) if opts["augment_equalities"] else None
@@ -409,7 +422,7 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
             res = qp.solve(*args, elastic=elastic, rho=rho, eps=eps, warm=warm)
             timer.add("qp_setup", res.setup_time)
             timer.add("qp_solve", res.solve_time)
-            exact_enough = res.polished or not opts["qp_require_polish"]
+            exact_enough = res.polished or not require_polish
             ok = res.status == "solved" and exact_enough and np.all(np.isfinite(res.d))
             if fallback is not None:
                 if ok:
