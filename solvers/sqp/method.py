@@ -24,7 +24,7 @@ For ``min f(x) s.t. lbg <= g(x) <= ubg, lbx <= x <= ubx`` (CasADi's NLP form) it
    ``qp_require_polish`` ends ``solved`` but unpolished, is re-solved by Clarabel
    (``qp_fallback``; the trace records ``qp_fallback_from``, ``"unpolished"`` for the latter).
    Why unpolished counts: the relaxed pushing QPs are nearly flat in the contact variables
-   (curvature 1e-8 ... 1e-6 along the difference of two solutions), OSQP's polish fails on
+   (curvature 1e-8 ... 1e-2 along the difference of two solutions), OSQP's polish fails on
    almost all of them, and its ADMM point then differs from the QP's solution by 2 ... 100 % of
    the step even at eps = 1e-6 (measured on sampled iterates of the rectangle task); with those
    steps the SQP crawled (rectangle, first stage: 1000 iterations, objective 0.2206, where
