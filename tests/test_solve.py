@@ -55,7 +55,7 @@ def test_mpcc_rejects_mismatched_pairs():
         ("euler", "complementarity", "ipopt"),
         # Ipopt stops with local infeasibility at sigma = 1e-4 here (measured also under seed,
         # smoothing, penalty, elastic-inf, kadrani, lin-fukushima);
-        # our SQP reaches a valid plan in about 5 minutes (issue 5, acceptance 1)
+        # our SQP reaches a valid plan in about 90 s (issue 5, acceptance 1)
         ("collocation", "seed", "sqp"),
         ("collocation", "complementarity", "ipopt"),
     ],

@@ -383,7 +383,8 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
     fallbacks = 0
     stalls = {False: 0, True: 0}  # consecutive OSQP stalls per variant (plain, elastic)
     skips = {False: 0, True: 0}  # solves of a variant left to go straight to the fallback
-    skip_len = {False: int(opts["qp_skip"]), True: int(opts["qp_skip"])}  # doubled while OSQP keeps failing
+    qp_stalls, qp_skip = int(opts["qp_stalls"]), int(opts["qp_skip"])
+    skip_len = {False: qp_skip, True: qp_skip}  # doubled while OSQP keeps failing right after a skip period
     retry = {False: False, True: False}  # the next OSQP solve of a variant is the first after a skip period
 
     require_polish = opts["qp_require_polish"]
@@ -426,13 +427,13 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
             ok = res.status == "solved" and exact_enough and np.all(np.isfinite(res.d))
             if fallback is not None:
                 if ok:
-                    stalls[elastic], skip_len[elastic] = 0, int(opts["qp_skip"])
-                elif retry[elastic] and int(opts["qp_stalls"]) > 0:  # failed again right after a skip period
-                    skip_len[elastic] = min(2 * skip_len[elastic], QP_SKIP_GROWTH * int(opts["qp_skip"]))
+                    stalls[elastic], skip_len[elastic] = 0, qp_skip
+                elif retry[elastic]:  # failed again right after a skip period
+                    skip_len[elastic] = min(2 * skip_len[elastic], QP_SKIP_GROWTH * qp_skip)
                     skips[elastic], stalls[elastic] = skip_len[elastic], 0
                 else:
                     stalls[elastic] += 1
-                    if stalls[elastic] >= int(opts["qp_stalls"]) > 0:
+                    if stalls[elastic] >= qp_stalls > 0:
                         skips[elastic], stalls[elastic] = skip_len[elastic], 0
                 retry[elastic] = False
                 if not ok:  # ADMM stalls (or stops unpolished) on these degenerate subproblems: interior point
