@@ -4,14 +4,15 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from problems import MPCC, Scenario, build_pushing, load_scenario
-from study.schedules import ScheduleRun, run, schedule_from
+from study.refine import Refinement, interval_defects, refined_mesh, refined_problem
+from study.schedules import Schedule, ScheduleRun, polish_from, run, schedule_from
 from study.validate import validate
 
 
@@ -69,10 +70,14 @@ def solve(
     with_fidelity: bool = True,
     time_limit: float | None = None,
     x0: np.ndarray | None = None,
+    refinement: Refinement | Mapping[str, Any] | bool | None = None,
 ) -> RunRecord:
     """Solve an MPCC or a pushing scenario (name, path or Scenario) and validate the result.
 
     ``x0`` (one value per MPCC variable) replaces the problem's own start point.
+    ``refinement`` (collocation only; default on there, ``Refinement()``) bisects the mesh
+    intervals whose force replay drifts and re-solves from the interpolated plan
+    (:mod:`study.refine`) until the plan is faithful; ``False`` solves on the given mesh only.
     """
     t0 = time.perf_counter()
     sch = schedule_from(schedule)
@@ -83,14 +88,55 @@ def solve(
         scenario = load_scenario(problem)
         mpcc = build_pushing(scenario, transcription=transcription, friction=friction, knots=knots)
         config |= {"transcription": transcription, "friction": friction, "knots": mpcc.meta["knots"]}
+    ref = refinement_from(refinement, mpcc) if with_fidelity else None  # refinement is judged by the replay
+    if ref is not None:
+        config["refinement"] = ref.to_dict()
     t_build = time.perf_counter() - t0
 
-    def accept(x: np.ndarray) -> bool:
-        return bool(validate(mpcc, x, with_fidelity=False)["success"])
+    def remaining() -> float | None:
+        return None if time_limit is None else time_limit - (time.perf_counter() - t0)
 
-    res: ScheduleRun = run(mpcc, solver, sch, options=options, accept=accept, time_limit=time_limit, x0=x0)
-    metrics = validate(mpcc, res.x, with_fidelity=with_fidelity)
+    def attempt(problem: MPCC, schedule: Schedule | None, start: np.ndarray | None):
+        """Solve under ``schedule``; ``None``: a refinement's re-solve, which first tries the
+        polish alone from the interpolated plan and runs the warm schedule only if that fails."""
+
+        def accept(x: np.ndarray) -> bool:
+            return bool(validate(problem, x, with_fidelity=False)["success"])
+
+        if schedule is None:
+            res = polish_from(problem, solver, problem.x0, options=options, accept=accept, time_limit=remaining())
+            if res.polished:
+                return res, validate(problem, res.x, with_fidelity=with_fidelity)
+            schedule = warm
+        res = run(problem, solver, schedule, options=options, accept=accept, time_limit=remaining(), x0=start)
+        return res, validate(problem, res.x, with_fidelity=with_fidelity)
+
+    res, metrics = attempt(mpcc, sch, x0)
+    runs: list[tuple[int, ScheduleRun]] = [(0, res)]
+    rounds = 0
+    warm = replace(sch, sigma0=max(sch.sigma_min, min(sch.sigma0, REFINE_SIGMA0)))
+    if ref is not None:
+        while metrics["success"] and not _within(metrics, ref) and rounds < ref.max_rounds:
+            left = remaining()
+            if left is not None and left <= 0:
+                break
+            try:
+                mesh = refined_mesh(mpcc.meta["mesh"], interval_defects(mpcc, res.x), ref)
+            except RuntimeError:  # a replay that cannot be integrated: keep the plan
+                break
+            if len(mesh) > ref.max_knots:
+                break
+            finer = refined_problem(mpcc, res.x, mesh)
+            res_f, metrics_f = attempt(finer, None, None)
+            rounds += 1
+            runs.append((rounds, res_f))
+            if not metrics_f["success"]:
+                break
+            mpcc, res, metrics = finer, res_f, metrics_f
+        metrics["refinement_rounds"] = rounds
+        metrics["knots_final"] = mpcc.meta["knots"]
     wall = time.perf_counter() - t0
+    every = [s for _, r in runs for s in r.stages]
     return RunRecord(
         problem=mpcc.name,
         solver=solver,
@@ -100,15 +146,38 @@ def solve(
         success=bool(metrics["success"]),
         faithful=metrics.get("faithful"),
         objective=float(metrics.get("objective_check", np.nan)),  # the MPCC objective at the returned point
-        iterations=res.iterations,
-        build_time=t_build + res.build_time,
-        solve_time=res.solve_time,
+        iterations=sum(r.iterations for _, r in runs),
+        build_time=t_build + sum(r.build_time for _, r in runs),
+        solve_time=sum(r.solve_time for _, r in runs),
         wall_time=wall,
         metrics=metrics,
         x=res.x,
-        stages=[dict(vars(s)) for s in res.stages],
-        trace=res.trace,
-        evaluations=dict(res.evaluations),
+        stages=[dict(vars(s)) | {"round": k} for k, r in runs for s in r.stages] if every else [],
+        trace=[t | {"round": k} for k, r in runs for t in r.trace],
+        evaluations={k: sum(r.evaluations.get(k, 0) for _, r in runs) for k in res.evaluations},
         config=config,
         mpcc=mpcc,
     )
+
+
+REFINE_SIGMA0 = 1e-5  # sigma0 of the re-solves: they start from a complementary plan
+
+
+def _within(metrics: dict[str, Any], ref: Refinement) -> bool:
+    return metrics.get("drift_pos", np.inf) <= ref.tol_pos and metrics.get("drift_theta", np.inf) <= ref.tol_theta
+
+
+def refinement_from(spec: Refinement | Mapping[str, Any] | bool | None, mpcc: MPCC) -> Refinement | None:
+    """The refinement for ``mpcc``: on by default for pushing collocation, never otherwise."""
+    colloc = mpcc.meta.get("kind") == "pushing" and mpcc.meta.get("transcription") == "collocation"
+    if spec is False or not colloc:
+        return None
+    if spec is None or spec is True:
+        return Refinement()
+    if isinstance(spec, Refinement):
+        return spec
+    allowed = {f.name for f in fields(Refinement)}
+    unknown = set(spec) - allowed
+    if unknown:
+        raise ValueError(f"refinement: unknown key(s) {sorted(unknown)}; allowed: {sorted(allowed)}")
+    return Refinement(**dict(spec))

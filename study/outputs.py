@@ -46,11 +46,22 @@ def atomic_write(path: Path, data: bytes) -> None:
 
 
 def trajectory_frame(rec: RunRecord) -> pd.DataFrame:
-    """One row per knot: t, state, control, per-side forces (N, slider frame)."""
+    """One row per knot (and, with collocation, per interval midpoint), in time order: t,
+    ``point`` (``knot`` or ``midpoint``), state, control, per-side forces (N, slider frame).
+    A midpoint's forces are the mean of its two knots' (the transcription's interpolation)."""
     traj = pushing_trajectory(rec.mpcc, rec.x)
     X, U, lam, ft = traj["X"], traj["U"], traj["lam"], traj["ft"]
+    t, kind = traj["t"], np.full(len(X), "knot", dtype=object)
+    if "XC" in traj:  # interleave knots 0..N and midpoints 0..N-1
+        order = np.argsort(np.r_[t, traj["tc"]], kind="stable")
+        t = np.r_[t, traj["tc"]][order]
+        kind = np.r_[kind, np.full(len(traj["XC"]), "midpoint", dtype=object)][order]
+        X = np.vstack([X, traj["XC"]])[order]
+        U = np.vstack([U, traj["UC"]])[order]
+        lam = np.vstack([lam, traj["lam_c"]])[order]
+        ft = np.vstack([ft, traj["ft_c"]])[order]
     n_rows = len(X)
-    df = pd.DataFrame({"t": traj["t"]})
+    df = pd.DataFrame({"t": t, "point": kind})
     for j, name in enumerate(STATE_NAMES):  # the CSV state columns are the model's state names
         df[name] = X[:, j]
     for j, name in enumerate(("ux", "uy")):
@@ -91,6 +102,7 @@ def result_document(rec: RunRecord) -> dict[str, Any]:
         doc["friction"] = meta["friction"]
         doc["force_interpolation"] = meta["force_interpolation"]
         doc["dt_s"] = meta["dt"]
+        doc["mesh_s"] = meta["mesh"]
     return jsonable(doc)
 
 

@@ -8,7 +8,8 @@ Written independently of the transcriptions (plain numpy): the slider state
 
 with the planned body-frame push force ``F_B`` applied at the planned body-frame contact
 point ``p_B`` (a force-controlled pusher holding its contact point), interpolated between
-knots as the transcription assumes ("previous": row n over [t_n, t_{n+1}]; "linear").
+knots as the transcription assumes ("previous": row n over [t_n, t_{n+1}]; "linear";
+"quadratic": Lagrange through knot, midpoint and knot).
 Coulomb friction is regularised only below ``V_REG`` = 1e-6 m/s and integrated with
 LSODA (automatic stiff/non-stiff switching) at tight tolerances, so the replay is Coulomb's
 law to within ~1e-6 m/s (a resting body under a load below the friction limit creeps at
@@ -71,13 +72,33 @@ def integrate(
     return sol.y[:, -1]
 
 
+def lagrange3(a0: np.ndarray, ac: np.ndarray, a1: np.ndarray, t0: float, t1: float):
+    """Lagrange interpolant through (t0, a0), ((t0 + t1)/2, ac), (t1, a1)."""
+
+    def value(t: float) -> np.ndarray:
+        s = (t - t0) / (t1 - t0)
+        return a0 * (2 * s - 1) * (s - 1) + ac * 4 * s * (1 - s) + a1 * s * (2 * s - 1)
+
+    return value
+
+
 def replay(
-    scenario, times: np.ndarray, states: np.ndarray, force_body: np.ndarray, point_body: np.ndarray, interpolation: str
+    scenario,
+    times: np.ndarray,
+    states: np.ndarray,
+    force_body: np.ndarray,
+    point_body: np.ndarray,
+    interpolation: str,
+    midpoints: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Slider states (len(times), 6) replayed from states[0] under the planned forces.
 
-    ``force_body`` and ``point_body`` are (K, 2) per knot (K = N for "previous", N+1 for "linear").
+    ``force_body`` and ``point_body`` are (K, 2) per knot (K = N for "previous", N+1 for
+    "linear" and "quadratic"); "quadratic" also needs ``midpoints = (force, point)``, (N, 2)
+    each, at the interval midpoints (Lagrange through knot, midpoint, knot).
     """
+    if interpolation == "quadratic" and midpoints is None:
+        raise ValueError("interpolation 'quadratic' needs the midpoint forces and points")
     y = np.r_[states[0, 0:3], states[0, 5:8]].astype(float)
     out = [y]
     deadline = time.perf_counter() + REPLAY_TIME_LIMIT  # for the whole replay
@@ -91,8 +112,11 @@ def replay(
                 return lambda t: a[n] + (t - t0) / (t1 - t0) * (a[n + 1] - a[n])
 
             fb, pb = lerp(force_body), lerp(point_body)
+        elif interpolation == "quadratic":
+            fb = lagrange3(force_body[n], midpoints[0][n], force_body[n + 1], t0, t1)
+            pb = lagrange3(point_body[n], midpoints[1][n], point_body[n + 1], t0, t1)
         else:
-            raise ValueError(f"interpolation: {interpolation!r} is not 'previous' or 'linear'")
+            raise ValueError(f"interpolation: {interpolation!r} is not 'previous', 'linear' or 'quadratic'")
         y = integrate(y, (t0, t1), fb, pb, scenario, deadline)
         out.append(y)
     return np.array(out)

@@ -234,6 +234,26 @@ def run(
     return out
 
 
+def polish_from(
+    mpcc: MPCC,
+    solver: str,
+    x0: np.ndarray,
+    options: Mapping[str, Any] | None = None,
+    accept: Callable[[np.ndarray], bool] | None = None,
+    time_limit: float | None = None,
+) -> ScheduleRun:
+    """Only the polish step, from ``x0``: the branch of each pair that ``x0`` identifies is
+    imposed and the ordinary NLP solved. For a start that is already (nearly) complementary,
+    such as a plan interpolated onto a finer mesh."""
+    x0 = np.asarray(x0, float).ravel()
+    out = ScheduleRun(x=x0, status="error", raw_status="not run", objective=float("nan"))
+    opts = dict(options or {}) | ({} if time_limit is None else {"max_wall_time": max(time_limit, 1e-3)})
+    _polish(mpcc, get_backend(solver), out, opts, accept)
+    if out.polished:
+        out.status = out.stages[-1].status
+    return out
+
+
 def _polish(mpcc: MPCC, backend, out: ScheduleRun, options, accept) -> None:
     g, h = mpcc.pair_values(out.x)
     base = mpcc.cache.get("branch") or mpcc.cache.setdefault("branch", branch_nlp(mpcc))
@@ -273,4 +293,4 @@ def _polish(mpcc: MPCC, backend, out: ScheduleRun, options, accept) -> None:
         out.x, out.objective, out.raw_status, out.polished = res.x, res.objective, res.raw_status, True
 
 
-__all__ = ["Schedule", "Stage", "ScheduleRun", "schedule_from", "run", "RULES"]
+__all__ = ["Schedule", "Stage", "ScheduleRun", "schedule_from", "run", "polish_from", "RULES"]

@@ -24,23 +24,37 @@ FORCE_GAP_TOL = 1e-6  # N m, normal force times distance to its side's segment
 CONE_TOL = 1e-6  # N, |f_t| - mu_p lambda and -lambda
 SLIP_TOL = 1e-6  # N m, normal force times sliding distance over a knot spacing (lambda |w| h)
 GOAL_SLACK = 1e-6  # added to each goal tolerance (rad or m)
-FIDELITY_POS = 5e-3  # m, replayed final position within 5 mm of the plan's
-FIDELITY_THETA = math.radians(1.0)  # rad, replayed final angle within 1 degree
+FIDELITY_POS = 1e-3  # m, replayed final position within 1 mm of the plan's
+FIDELITY_THETA = math.radians(0.5)  # rad, replayed final angle within half a degree
 
 
 def pushing_trajectory(mpcc: MPCC, x: np.ndarray) -> dict[str, Any]:
-    """Knot times, states, controls and forces of a pushing MPCC point."""
+    """Knot times, states, controls and forces of a pushing MPCC point.
+
+    With collocation also the interval midpoints: times ``tc``, states ``XC``, controls ``UC``
+    and forces ``lam_c``, ``ft_c`` (the mean of the two knot forces).
+    """
     b = mpcc.unpack(x)
     meta = mpcc.meta
     N, h = meta["knots"], meta["dt"]
-    return {
-        "t": np.arange(N + 1) * h,
+    t = np.asarray(meta["times"], float) if "times" in meta else np.arange(N + 1) * h
+    traj = {
+        "t": t,
         "X": b["X"],
         "U": b["U"],
         "lam": b["lam"],
         "ft": b["ft"],
         "interpolation": meta["force_interpolation"],
     }
+    if "XC" in b:
+        traj |= {
+            "tc": (t[:-1] + t[1:]) / 2,
+            "XC": b["XC"],
+            "UC": b["UC"],
+            "lam_c": (b["lam"][:-1] + b["lam"][1:]) / 2,
+            "ft_c": (b["ft"][:-1] + b["ft"][1:]) / 2,
+        }
+    return traj
 
 
 def contact_metrics(scenario, X: np.ndarray, lam: np.ndarray, ft: np.ndarray, h: float) -> dict[str, float]:
@@ -65,6 +79,11 @@ def contact_metrics(scenario, X: np.ndarray, lam: np.ndarray, ft: np.ndarray, h:
     return out
 
 
+def contact_points_body(X: np.ndarray) -> np.ndarray:
+    """Pusher position in the slider frame, p_B = R(theta)^T (p - s), per row of X (m)."""
+    return np.array([geo.rot(x[2]).T @ (x[3:5] - x[0:2]) for x in X]).reshape(-1, 2)
+
+
 def push_forces_body(scenario, lam: np.ndarray, ft: np.ndarray) -> np.ndarray:
     """F_B = sum_k (-lambda_k n_k + f_k t_k) per knot (N, body frame)."""
     t, n, _ = geo.side_frames(np.asarray(scenario.vertices, float))
@@ -77,8 +96,11 @@ def fidelity(scenario, traj: dict[str, Any]) -> dict[str, float]:
 
     X, lam, ft = traj["X"], traj["lam"], traj["ft"]
     fb = push_forces_body(scenario, lam, ft)
-    pb = np.array([geo.rot(x[2]).T @ (x[3:5] - x[0:2]) for x in X[: len(lam)]])
-    Y = replay(scenario, traj["t"], X, fb, pb, traj["interpolation"])
+    pb = contact_points_body(X[: len(lam)])
+    mid = None
+    if traj["interpolation"] == "quadratic":
+        mid = (push_forces_body(scenario, traj["lam_c"], traj["ft_c"]), contact_points_body(traj["XC"]))
+    Y = replay(scenario, traj["t"], X, fb, pb, traj["interpolation"], midpoints=mid)
     d = Y[-1, 0:3] - X[-1, 0:3]
     return {
         "drift_pos": float(np.hypot(d[0], d[1])),
@@ -103,6 +125,9 @@ def validate(mpcc: MPCC, x: np.ndarray, with_fidelity: bool = True) -> dict[str,
         sc = mpcc.meta["scenario"]
         traj = pushing_trajectory(mpcc, x)
         m |= contact_metrics(sc, traj["X"], traj["lam"], traj["ft"], mpcc.meta["dt"])
+        if "XC" in traj:  # the midpoints carry contact conditions of their own
+            mid = contact_metrics(sc, traj["XC"], traj["lam_c"], traj["ft_c"], mpcc.meta["dt"])
+            m |= {k: max(m[k], v) for k, v in mid.items()}
         err = np.abs(traj["X"][-1, 0:3] - np.asarray(sc.goal))
         m["goal_error_pos"] = float(np.hypot(err[0], err[1]))
         m["goal_error_theta"] = float(err[2])

@@ -21,8 +21,9 @@ def test_solve_writes_result_csv_and_figure(tmp_path):
     assert doc["success"] is True and doc["force_interpolation"] == "previous"
     assert doc["scenario"]["inertia"] > 0 and len(doc["scenario"]["support_loads"]) == 4
     df = pd.read_csv(out / "trajectory.csv")
-    assert list(df.columns[:13]) == [
+    assert list(df.columns[:14]) == [
         "t",
+        "point",
         "x_s",
         "y_s",
         "theta_s",
@@ -38,6 +39,7 @@ def test_solve_writes_result_csv_and_figure(tmp_path):
     ]
     assert {"fn_0", "ft_0", "fn_3", "ft_3"} <= set(df.columns)
     assert len(df) == 11 and df["ux"].isna().iloc[-1] and df["fn_0"].isna().iloc[-1]
+    assert (df["point"] == "knot").all()
     assert (out / "trajectory.png").stat().st_size > 10_000
 
 

@@ -53,15 +53,15 @@ def test_mpcc_rejects_mismatched_pairs():
     [
         ("euler", "seed", "ipopt"),
         ("euler", "complementarity", "ipopt"),
-        # Ipopt stops with local infeasibility at sigma = 1e-4 here (measured also under seed,
-        # smoothing, penalty, elastic-inf, kadrani, lin-fukushima);
-        # our SQP reaches a valid plan in about 90 s (issue 5, acceptance 1)
-        ("collocation", "seed", "sqp"),
+        ("collocation", "seed", "ipopt"),
         ("collocation", "complementarity", "ipopt"),
     ],
 )
 def test_seed_task_succeeds(transcription, friction, solver):
-    rec = solve("seed", solver=solver, schedule="scholtes", transcription=transcription, friction=friction)
+    # validity on the task's own mesh; fidelity and the refinement are tested below
+    rec = solve(
+        "seed", solver=solver, schedule="scholtes", transcription=transcription, friction=friction, refinement=False
+    )
     m = rec.metrics
     assert rec.success, m["failed_checks"]
     assert m["constraint_violation"] <= 1e-6 and m["complementarity"] <= 1e-6

@@ -32,12 +32,15 @@ def _behind_point(model: SliderModel, direction_body: np.ndarray) -> np.ndarray:
     return rho * ray
 
 
-def slider_and_pusher_path(model: SliderModel) -> np.ndarray:
-    """Knot states (N+1, 10) of the eased motion described in the module docstring."""
+def slider_and_pusher_path(model: SliderModel, times: np.ndarray | None = None) -> np.ndarray:
+    """Knot states (N+1, 10) of the eased motion described in the module docstring, at the knot
+    ``times`` (s; default N equal intervals)."""
     sc = model.scenario
-    N, h = sc.knots, sc.dt
+    N = sc.knots
+    times = np.linspace(0.0, sc.horizon, N + 1) if times is None else np.asarray(times, float)
+    h = np.diff(times)[:, None]
     start, goal = np.asarray(sc.start), np.asarray(sc.goal)
-    tau = np.linspace(0.0, 1.0, N + 1)
+    tau = times / sc.horizon
     phase = APPROACH_FRACTION
     push = np.clip((tau - phase) / (1 - phase), 0.0, 1.0)  # slider waits while the pusher approaches
     ease = 3 * push**2 - 2 * push**3
@@ -65,12 +68,14 @@ def slider_and_pusher_path(model: SliderModel) -> np.ndarray:
 def initial_guess(mpcc: MPCC, model: SliderModel, overrides: dict[str, np.ndarray] | None = None) -> np.ndarray:
     """Full start vector for ``mpcc``; ``overrides`` replaces named blocks (e.g. ``{"X": ...}``)."""
     meta, blocks = mpcc.meta, mpcc.blocks
-    N, h, colloc = meta["knots"], meta["dt"], meta["transcription"] == "collocation"
+    N, colloc = meta["knots"], meta["transcription"] == "collocation"
+    times = np.asarray(meta["times"], float) if "times" in meta else np.arange(N + 1) * meta["dt"]
+    h = np.diff(times)[:, None]
     overrides = dict(overrides or {})
     unknown = set(overrides) - set(blocks)
     if unknown:
         raise ValueError(f"guess: unknown block(s) {sorted(unknown)}; blocks are {sorted(blocks)}")
-    X = np.asarray(overrides.get("X", slider_and_pusher_path(model)), float)
+    X = np.asarray(overrides.get("X", slider_and_pusher_path(model, times)), float)
     x0 = np.zeros(mpcc.nx)
 
     def put(name: str, value: np.ndarray) -> None:
@@ -80,6 +85,8 @@ def initial_guess(mpcc: MPCC, model: SliderModel, overrides: dict[str, np.ndarra
     put("X", X)
     U = np.clip(np.diff(X[:, 8:10], axis=0) / h, -model.scenario.u_max, model.scenario.u_max)
     put("U", np.vstack([U, U[-1:]]) if colloc else U)
+    if colloc:
+        put("UC", U)
 
     xsym = ca.SX.sym("x", 10)
     d, c, w = model.side_coordinates(xsym)

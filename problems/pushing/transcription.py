@@ -198,10 +198,13 @@ def build(
     guess: dict[str, np.ndarray] | None = None,
     speed_smoothing: float = SPEED_SMOOTHING,
     smoothing: str | None = None,
+    mesh: np.ndarray | None = None,
 ) -> MPCC:
     """Build the pushing MPCC of a scenario. ``guess`` overrides blocks of the start point;
     ``speed_smoothing`` is delta (m/s) of the seed friction's ``|v|_delta`` and ``smoothing``
-    its shape (``"sqrt"`` or ``"huber"``; default per transcription, ``DEFAULT_SMOOTHING``)."""
+    its shape (``"sqrt"`` or ``"huber"``; default per transcription, ``DEFAULT_SMOOTHING``).
+    ``mesh`` (collocation only) gives the N interval lengths h_n (s, summing to the horizon);
+    default: N equal intervals."""
     if not speed_smoothing > 0:
         raise ValueError(f"speed_smoothing: must be > 0 m/s, got {speed_smoothing!r}")
     smoothing = DEFAULT_SMOOTHING.get(transcription, "sqrt") if smoothing is None else smoothing
@@ -211,11 +214,21 @@ def build(
         raise ValueError(f"transcription: {transcription!r} is not one of {TRANSCRIPTIONS}")
     if friction not in FRICTIONS:
         raise ValueError(f"friction: {friction!r} is not one of {FRICTIONS}")
+    colloc = transcription == "collocation"
+    if mesh is not None:
+        hs = np.asarray(mesh, float).ravel()
+        if not colloc:
+            raise ValueError("mesh: a mesh of unequal intervals is for transcription='collocation' only")
+        if len(hs) < 2 or not np.all(np.isfinite(hs)) or np.any(hs <= 0):
+            raise ValueError(f"mesh: needs >= 2 positive finite interval lengths (s), got {hs.tolist()}")
+        if not np.isclose(hs.sum(), scenario.horizon, rtol=1e-9, atol=1e-12):
+            raise ValueError(f"mesh: the intervals sum to {hs.sum()} s, not the horizon {scenario.horizon} s")
+        knots = len(hs)
     if knots is not None:
         scenario = scenario.with_(knots=int(knots))
     model = SliderModel(scenario)
     N, M, S, h = scenario.knots, model.M, model.S, scenario.dt
-    colloc = transcription == "collocation"
+    hs = np.full(N, h) if mesh is None else hs  # interval lengths h_n (s); h is their mean
     n_force = N + 1 if colloc else N  # knots carrying contact forces
     n_fric = 2 * N + 1 if colloc else N  # points carrying friction variables
     n_cp = 2 * N + 1 if colloc else N  # contact points (complementarity)
@@ -226,6 +239,7 @@ def build(
     X = V.add("X", N + 1, 10)
     XC = V.add("XC", N, 10) if colloc else None  # Hermite-Simpson midpoint states (separated form)
     U = V.add("U", N + 1 if colloc else N, 2, -scenario.u_max, scenario.u_max)
+    UC = V.add("UC", N, 2, -scenario.u_max, scenario.u_max) if colloc else None  # midpoint controls
     LAM = V.add("lam", n_force, M, 0.0, np.inf)
     FT = V.add("ft", n_force, M)
     reach, slip_max = workspace_bounds(scenario)
@@ -323,11 +337,11 @@ def build(
         for n in range(N):
             xc = XC[n, :].T
             C.tag = f"collocation[{n}]"
-            C.eq(xc - hermite_midpoint(xs[n], xs[n + 1], fk[n], fk[n + 1], h))
+            C.eq(xc - hermite_midpoint(xs[n], xs[n + 1], fk[n], fk[n + 1], hs[n]))
             lam_c = (LAM[n, :] + LAM[n + 1, :]).T / 2
             ft_c = (FT[n, :] + FT[n + 1, :]).T / 2
-            uc = (U[n, :] + U[n + 1, :]).T / 2
-            xdot_c = hermite_midpoint_slope(xs[n], xs[n + 1], fk[n], fk[n + 1], h)
+            uc = UC[n, :].T
+            xdot_c = hermite_midpoint_slope(xs[n], xs[n + 1], fk[n], fk[n + 1], hs[n])
             C.eq(xdot_c - f_at(2 * n + 1, xc, uc, lam_c, ft_c))
             contact(2 * n + 1, xc, lam_c, ft_c, pair_with=(LAM[n, :].T, LAM[n + 1, :].T))
             outside(2 * n + 1, xc)
@@ -335,7 +349,17 @@ def build(
     # ------------------------------------------------------------------ objective
     Q, R = np.diag(scenario.Q), np.diag(scenario.R)
     err = [xs[n][0:3] - goal for n in range(N + 1)]
-    f = sum(h * (ca.bilin(Q, err[n]) + ca.bilin(R, U[n, :].T)) for n in range(N)) + ca.bilin(Q, err[N])
+    if not colloc:
+        f = sum(h * (ca.bilin(Q, err[n]) + ca.bilin(R, U[n, :].T)) for n in range(N)) + ca.bilin(Q, err[N])
+    else:  # Simpson's rule on the running cost, with the midpoint states and controls
+
+        def running(e, u):
+            return ca.bilin(Q, e) + ca.bilin(R, u)
+
+        f = sum(
+            hs[n] / 6 * (running(err[n], U[n, :].T) + 4 * running(XC[n, 0:3].T - goal, UC[n, :].T) + running(err[n + 1], U[n + 1, :].T))
+            for n in range(N)
+        ) + ca.bilin(Q, err[N])
 
     mpcc = MPCC(
         x=V.x,
@@ -358,7 +382,9 @@ def build(
             "friction": friction,
             "knots": N,
             "dt": h,
-            "force_interpolation": "linear" if colloc else "previous",
+            "mesh": hs,
+            "times": np.r_[0.0, np.cumsum(hs)],
+            "force_interpolation": "quadratic" if colloc else "previous",
             "speed_smoothing": speed_smoothing,
             "smoothing": smoothing if friction == "seed" else None,
             "row_labels": C.rows,

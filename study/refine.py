@@ -1,0 +1,139 @@
+"""Mesh refinement of a collocation plan until its force replay follows it.
+
+Hermite-Simpson is fourth order where the dynamics are smooth, but a pushing plan has
+switches inside its intervals: the slider breaking away from static friction, coming to
+rest, a friction direction turning. No fixed-mesh polynomial follows those, and the plan
+drifts from the continuous dynamics by millimetres at the scenarios' own N. Refinement
+finds the intervals that cause the drift and bisects them:
+
+1. solve the collocation MPCC on the mesh ``h_0 .. h_{N-1}``;
+2. replay every interval n alone from the plan's knot state ``y_n`` under the plan's
+   interpolated forces (:mod:`study.replay`), giving the local defect ``e_n = y(t_{n+1}) - y_{n+1}``;
+3. weigh it by its effect on the end pose: ``E_n = |e_pos| + |e_vel| (T - t_{n+1})``
+   (m; the same for the angle with omega, rad);
+4. stop when the whole replay ends within ``tol_pos`` / ``tol_theta`` of the plan;
+   otherwise bisect every interval with ``E_n > share * tol`` (at least the worst one), start
+   from the plan interpolated onto the new mesh (states and controls quadratic through knot,
+   midpoint, knot; forces linear) and solve again.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from problems.mpcc import MPCC
+from problems.pushing.transcription import build
+from study.replay import REPLAY_TIME_LIMIT, integrate, lagrange3
+from study.validate import FIDELITY_POS, FIDELITY_THETA, contact_points_body, push_forces_body, pushing_trajectory
+
+
+@dataclass(frozen=True)
+class Refinement:
+    """When and how far a collocation mesh is refined (see module docstring)."""
+
+    tol_pos: float = FIDELITY_POS  # m, replayed final position within this of the plan's
+    tol_theta: float = FIDELITY_THETA  # rad, replayed final angle within this
+    max_rounds: int = 4  # re-solves after the first solve
+    max_knots: int = 80  # no refinement beyond this many intervals
+    share: float = 0.25  # bisect intervals whose weighted defect exceeds share * tol
+
+    def __post_init__(self) -> None:
+        for key in ("tol_pos", "tol_theta", "share"):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not (math.isfinite(v) and v > 0):
+                raise ValueError(f"refinement.{key}: must be a positive number, got {v!r}")
+        for key in ("max_rounds", "max_knots"):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise ValueError(f"refinement.{key}: must be a non-negative integer, got {v!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _interpolants(traj: dict[str, Any]):
+    """Piecewise interpolants of a collocation plan: x(t), u(t) quadratic, lam(t), ft(t) linear."""
+    t, tc = traj["t"], traj["tc"]
+
+    def quad(knot: np.ndarray, mid: np.ndarray):
+        def at(s: float) -> np.ndarray:
+            n = int(np.clip(np.searchsorted(t, s, side="right") - 1, 0, len(t) - 2))
+            tau = (s - t[n]) / (t[n + 1] - t[n])
+            return knot[n] * (2 * tau - 1) * (tau - 1) + mid[n] * 4 * tau * (1 - tau) + knot[n + 1] * tau * (2 * tau - 1)
+
+        return at
+
+    def lin(knot: np.ndarray):
+        return lambda s: np.array([np.interp(s, t, knot[:, j]) for j in range(knot.shape[1])])
+
+    return {
+        "X": quad(traj["X"], traj["XC"]),
+        "U": quad(traj["U"], traj["UC"]),
+        "lam": lin(traj["lam"]),
+        "ft": lin(traj["ft"]),
+    }, tc
+
+
+def interpolate_plan(traj: dict[str, Any], times: np.ndarray) -> dict[str, np.ndarray]:
+    """Start blocks (X, XC, U, UC, lam, ft) for the knot ``times`` from a collocation plan."""
+    f, _ = _interpolants(traj)
+    mids = (times[:-1] + times[1:]) / 2
+    return {
+        "X": np.array([f["X"](s) for s in times]),
+        "XC": np.array([f["X"](s) for s in mids]),
+        "U": np.array([f["U"](s) for s in times]),
+        "UC": np.array([f["U"](s) for s in mids]),
+        "lam": np.array([f["lam"](s) for s in times]),
+        "ft": np.array([f["ft"](s) for s in times]),
+    }
+
+
+def interval_defects(mpcc: MPCC, x: np.ndarray) -> np.ndarray:
+    """(N, 2): weighted local replay defects ``E_n`` (m, rad) of a collocation point."""
+    sc = mpcc.meta["scenario"]
+    traj = pushing_trajectory(mpcc, x)
+    t, X = traj["t"], traj["X"]
+    fb, pb = push_forces_body(sc, traj["lam"], traj["ft"]), contact_points_body(X)
+    fc, pc = push_forces_body(sc, traj["lam_c"], traj["ft_c"]), contact_points_body(traj["XC"])
+    deadline = time.perf_counter() + REPLAY_TIME_LIMIT
+    out = np.zeros((len(t) - 1, 2))
+    for n in range(len(t) - 1):
+        y0 = np.r_[X[n, 0:3], X[n, 5:8]]
+        force = lagrange3(fb[n], fc[n], fb[n + 1], t[n], t[n + 1])
+        point = lagrange3(pb[n], pc[n], pb[n + 1], t[n], t[n + 1])
+        e = integrate(y0, (t[n], t[n + 1]), force, point, sc, deadline) - np.r_[X[n + 1, 0:3], X[n + 1, 5:8]]
+        rest = t[-1] - t[n + 1]
+        out[n] = [np.hypot(e[0], e[1]) + np.hypot(e[3], e[4]) * rest, abs(e[2]) + abs(e[5]) * rest]
+    return out
+
+
+def refined_mesh(mesh: np.ndarray, defects: np.ndarray, ref: Refinement) -> np.ndarray:
+    """Bisect the intervals whose defect exceeds ``share * tol`` (at least the worst one)."""
+    scaled = np.max(defects / np.array([ref.tol_pos, ref.tol_theta]), axis=1)
+    split = scaled > ref.share
+    split[int(np.argmax(scaled))] = True
+    return np.concatenate([[h / 2, h / 2] if s else [h] for h, s in zip(mesh, split, strict=True)])
+
+
+def refined_problem(mpcc: MPCC, x: np.ndarray, mesh: np.ndarray) -> MPCC:
+    """The same collocation MPCC on ``mesh``, starting from the plan ``x`` interpolated onto it."""
+    meta = mpcc.meta
+    times = np.r_[0.0, np.cumsum(mesh)]
+    guess = interpolate_plan(pushing_trajectory(mpcc, x), times)
+    return build(
+        meta["scenario"],
+        transcription="collocation",
+        friction=meta["friction"],
+        mesh=mesh,
+        guess=guess,
+        speed_smoothing=meta["speed_smoothing"],
+        smoothing=meta["smoothing"],
+    )
+
+
+__all__ = ["Refinement", "interpolate_plan", "interval_defects", "refined_mesh", "refined_problem"]
