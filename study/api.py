@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from problems import MPCC, Scenario, build_pushing, load_scenario
-from study.refine import Refinement, interval_defects, refined_mesh, refined_problem
+from study.refine import Refinement, euler_start, interval_defects, refined_mesh, refined_problem
 from study.schedules import Schedule, ScheduleRun, polish_from, run, schedule_from
 from study.validate import validate
 
@@ -82,19 +82,29 @@ def solve(
     t0 = time.perf_counter()
     sch = schedule_from(schedule)
     config: dict[str, Any] = {"solver": solver, "schedule": sch.to_dict(), "options": dict(options or {})}
+    def remaining() -> float | None:
+        return None if time_limit is None else time_limit - (time.perf_counter() - t0)
+
+    runs: list[tuple[int, ScheduleRun]] = []
     if isinstance(problem, MPCC):
         mpcc = problem
     else:
         scenario = load_scenario(problem)
         mpcc = build_pushing(scenario, transcription=transcription, friction=friction, knots=knots)
         config |= {"transcription": transcription, "friction": friction, "knots": mpcc.meta["knots"]}
+        if transcription == "collocation" and x0 is None:  # start from the Euler plan (study.refine)
+            coarse = build_pushing(scenario, transcription="euler", friction=friction, knots=knots)
+            first = run(coarse, solver, sch, options=options, time_limit=remaining())
+            runs.append((-1, first))
+            config["start"] = "guess"  # the default guess when the Euler plan is not valid
+            if validate(coarse, first.x, with_fidelity=False)["success"]:
+                guess = euler_start(coarse.unpack(first.x))
+                mpcc = build_pushing(scenario, transcription=transcription, friction=friction, knots=knots, guess=guess)
+                config["start"] = "euler"
     ref = refinement_from(refinement, mpcc) if with_fidelity else None  # refinement is judged by the replay
     if ref is not None:
         config["refinement"] = ref.to_dict()
     t_build = time.perf_counter() - t0
-
-    def remaining() -> float | None:
-        return None if time_limit is None else time_limit - (time.perf_counter() - t0)
 
     def attempt(problem: MPCC, schedule: Schedule | None, start: np.ndarray | None):
         """Solve under ``schedule``; ``None``: a refinement's re-solve, which first tries the
@@ -112,7 +122,7 @@ def solve(
         return res, validate(problem, res.x, with_fidelity=with_fidelity)
 
     res, metrics = attempt(mpcc, sch, x0)
-    runs: list[tuple[int, ScheduleRun]] = [(0, res)]
+    runs.append((0, res))
     rounds = 0
     warm = replace(sch, sigma0=max(sch.sigma_min, min(sch.sigma0, REFINE_SIGMA0)))
     if ref is not None:

@@ -1,4 +1,11 @@
-"""Mesh refinement of a collocation plan until its force replay follows it.
+"""Collocation plans that solve and are faithful: the Euler start and mesh refinement.
+
+Start. A collocation solve starts from the Euler plan of the same task and mesh, solved by
+the same backend and schedule (:func:`euler_start`): knots, forces and controls from the
+Euler plan, midpoints their means. It fixes the contact-mode sequence close to a consistent
+one; from the default guess the relaxed collocation stages take far more iterations.
+
+Refinement.
 
 Hermite-Simpson is fourth order where the dynamics are smooth, but a pushing plan has
 switches inside its intervals: the slider breaking away from static friction, coming to
@@ -136,4 +143,19 @@ def refined_problem(mpcc: MPCC, x: np.ndarray, mesh: np.ndarray) -> MPCC:
     )
 
 
-__all__ = ["Refinement", "interpolate_plan", "interval_defects", "refined_mesh", "refined_problem"]
+def euler_start(plan: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Collocation start blocks from the blocks of an Euler plan on the same mesh: knot states,
+    controls (the last one repeated) and forces (the last one repeated) as they are; midpoint
+    states and controls the means of their neighbours."""
+    X, U, lam, ft = plan["X"], plan["U"], plan["lam"], plan["ft"]
+    return {
+        "X": X,
+        "XC": (X[:-1] + X[1:]) / 2,
+        "U": np.vstack([U, U[-1:]]),
+        "UC": U,
+        "lam": np.vstack([lam, lam[-1:]]),
+        "ft": np.vstack([ft, ft[-1:]]),
+    }
+
+
+__all__ = ["Refinement", "euler_start", "interpolate_plan", "interval_defects", "refined_mesh", "refined_problem"]

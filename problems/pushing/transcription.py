@@ -21,39 +21,24 @@ Table friction at support point i, ``f_i = -mu_t N_i d_i`` with direction variab
 
 * ``friction="seed"`` (seed VI.A): ``v_i = d_i s_i, |d_i|^2 <= 1, s_i = |v_i|_delta``. The
   row ``|d_i|^2 <= 1`` is implied (``|v|_delta >= |v|``, so ``|d_i| = |v_i| / s_i <= 1``). With
-  ``"sqrt"`` it is never active (``|d_i| < 1``) and is kept (dropping it too was measured: our
-  SQP's 120 s Euler runs went from 5/7 to 3/7 valid, Ipopt 7/7 either way). With ``"huber"`` it
-  is not written: it would be active whenever ``|v_i| >= delta``, and its gradient is
-  then ``-(2 / s_i) (vhat_i' grad(v_i - d_i s_i) + grad(s_i - |v_i|))``: LICQ and MFCQ fail and
-  the multipliers have an unbounded ray. With the row, on the seed task with collocation, our
-  SQP's multipliers on these rows reached 7e7 and their Hessian terms made every step tiny;
-  without it the SQP's run is valid. Ipopt on the seven scenarios with collocation (120 s):
-  1.3-3.6x fewer iterations, still 2/7 valid (translate and go_around; with the row, seed and
-  go_around). ``tests/test_solve.py`` checks the rank. The seed's ``|v_i|`` is not
-  differentiable at 0. Exact alternatives were measured here and
-  fail: ``s_i^2 = |v_i|^2`` has a zero gradient at rest (Ipopt: singular steps at every
-  stage), and ``s_i = d_i . v_i`` hides the unrelaxed complementarity ``s_i (1 - |d_i|^2) = 0``.
+  ``"sqrt"`` it is never active (``|d_i| < 1``) and is kept. With ``"huber"`` it is not
+  written: it would be active whenever ``|v_i| >= delta``, and its gradient is then
+  ``-(2 / s_i) (vhat_i' grad(v_i - d_i s_i) + grad(s_i - |v_i|))``: LICQ and MFCQ fail and the
+  multipliers have an unbounded ray (``tests/test_solve.py`` checks the rank). The seed's
+  ``|v_i|`` is not differentiable at 0, and the exact alternatives ``s_i^2 = |v_i|^2`` (zero
+  gradient at rest) and ``s_i = d_i . v_i`` (an unrelaxed complementarity in disguise) fail
+  (docs/modelling.md).
   So the seed formulation smooths the speed, ``d_i = v_i / |v_i|_delta`` (the regularised
   Coulomb law, exact as delta -> 0; creep below ~delta, no true sticking), in one of two
   shapes (:func:`smoothed_speed`, ``smoothing=``):
 
   - ``"sqrt"``: ``|v|_delta = sqrt(|v|^2 + delta^2)`` (default with Euler);
   - ``"huber"``: ``|v|`` for ``|v| >= delta``, ``(|v|^2 + delta^2) / (2 delta)`` below
-    (default with collocation): exact Coulomb above delta.
+    (default with collocation): exact Coulomb above delta, so the plan's friction is the
+    replay's wherever the slider moves faster than delta.
 
-  Why collocation needs ``"huber"``. With first-order-hold pusher accelerations, sticking
-  contact (relative position and velocity zero at consecutive knots, and at the midpoint)
-  leaves one condition per interval on the slider's contact-point acceleration ``a``:
-  ``D = a_c - (a_n + a_{n+1})/2`` must be the same in every interval of the contact phase
-  (the pusher's offset ``u - a`` is then ``2 D / 3``), and the contact forces drop out of it.
-  Steady pushing has ``D = 0``, so the friction at the three points of an interval must be
-  linear in time. ``"sqrt"`` friction is never saturated (``|d| = 0.986`` at 6 mm/s), so a
-  push that starts from rest violates it for several intervals: on the seed task every
-  schedule stalled with complementarity ~4e-3 and Ipopt reported local infeasibility at
-  sigma ~ 1e-5. With ``"huber"`` friction is exactly Coulomb once the speed exceeds delta,
-  and the seed task with collocation solves (valid, 0.7 mm drift in the replay). With Euler
-  (no midpoints) ``"sqrt"`` stays the default: ``"huber"`` took 2355 Ipopt iterations on the
-  seed task against 312. Default delta = ``SPEED_SMOOTHING`` = 1e-3 m/s.
+  With Euler ``"sqrt"`` is the default: ``"huber"`` took several times the Ipopt iterations
+  there (docs/modelling.md). Default delta = ``SPEED_SMOOTHING`` = 1e-3 m/s.
 * ``friction="complementarity"`` (maximum dissipation): ``v_i = gamma_i d_i``,
   ``0 <= gamma_i perp 1 - |d_i|^2 >= 0``; these pairs join the MPCC's pairs.
 
@@ -78,18 +63,26 @@ Dynamics. Euler (seed IV.A), with friction implicit in velocity::
     q_{n+1}  = q_n + h v_n,               p_{n+1} = p_n + h vp_n
     v_{n+1}  = v_n + h a_s(q_n, F_n; friction(v_{n+1})),   vp_{n+1} = vp_n + h u_n
 
-Hermite-Simpson (seed IV.B, first-order-hold controls, midpoint formulas; the midpoint
-states x_c are variables of their own, the sparser "separated" form)::
+Hermite-Simpson collocation, separated form, on intervals of lengths ``h_n`` (``mesh``;
+default N equal ones). Knots n = 0..N carry states x_n, controls u_n and forces F_n; the
+midpoint of interval n carries its own state x_c and its own control u_c (piecewise-quadratic
+control, Kelly 2017 sec. 4), and the force F_c = (F_n + F_{n+1})/2::
 
-    x_c    = (x_n + x_{n+1})/2 + h (f_n - f_{n+1})/8
-    xdot_c = 3 (x_{n+1} - x_n)/(2h) - (f_n + f_{n+1})/4  =  f(x_c, (u_n+u_{n+1})/2, F_c)
+    x_c    = (x_n + x_{n+1})/2 + h_n (f_n - f_{n+1})/8
+    xdot_c = 3 (x_{n+1} - x_n)/(2 h_n) - (f_n + f_{n+1})/4  =  f(x_c, u_c, F_c)
 
-(the seed's printed cubic coefficient ``b`` is inconsistent with these midpoint formulas,
-which follow from the Hermite conditions; we use the midpoint formulas).
+with ``f_n = f(x_n, u_n, F_n)``. A midpoint control of its own is what lets sticking contact
+on a turning slider be consistent: with the seed's first-order hold ``u_c = (u_n + u_{n+1})/2``
+sticking at both knots and the midpoint leaves one condition per interval on the slider's
+contact-point acceleration that no contact force can meet
+(``tests/test_collocation_contact.py`` solves such a push only with ``u_c`` free).
+(The seed's printed cubic coefficient ``b`` is inconsistent with these midpoint formulas,
+which follow from the Hermite conditions; we use the midpoint formulas.)
 
 Cost (seed IV.A): ``sum_{n<N} (e_n'Q e_n + u_n'R u_n) h + e_N'Q e_N`` with ``e_n`` the slider
-pose error to the goal. Start state fixed; final pose inside the goal tolerance box;
-with ``rest_at_goal`` the slider's final velocity is zero.
+pose error to the goal (Euler); collocation integrates the same running cost by Simpson's
+rule, ``sum_n h_n/6 (l_n + 4 l_c + l_{n+1})``, plus the same terminal term. Start state fixed;
+final pose inside the goal tolerance box; with ``rest_at_goal`` the slider's final velocity is zero.
 """
 
 from __future__ import annotations
