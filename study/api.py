@@ -106,25 +106,29 @@ def solve(
         config["refinement"] = ref.to_dict()
     t_build = time.perf_counter() - t0
 
-    def attempt(problem: MPCC, schedule: Schedule | None, start: np.ndarray | None):
-        """Solve under ``schedule``; ``None``: a refinement's re-solve, which first tries the
-        polish alone from the interpolated plan and runs the warm schedule only if that fails."""
+    def attempt(problem: MPCC, schedule: Schedule, start: np.ndarray | None, from_plan: bool = False):
+        """Solve under ``schedule``. ``from_plan``: the start point is a valid plan interpolated
+        onto a finer mesh, so first only the branch it identifies is polished, and the schedule
+        runs only if that is not valid. (The Euler start is not such a plan: its forces act
+        over whole steps, and the branch it gives collocation's midpoints is not feasible.)"""
 
         def accept(x: np.ndarray) -> bool:
             return bool(validate(problem, x, with_fidelity=False)["success"])
 
-        if schedule is None:
+        if from_plan:
             res = polish_from(problem, solver, problem.x0, options=options, accept=accept, time_limit=remaining())
             if res.polished:
                 return res, validate(problem, res.x, with_fidelity=with_fidelity)
-            schedule = warm
         res = run(problem, solver, schedule, options=options, accept=accept, time_limit=remaining(), x0=start)
         return res, validate(problem, res.x, with_fidelity=with_fidelity)
 
-    res, metrics = attempt(mpcc, sch, x0)
+    def from_sigma(sigma0: float) -> Schedule:  # the schedule, started no looser than sigma0
+        return replace(sch, sigma0=max(sch.sigma_min, min(sch.sigma0, sigma0)))
+
+    res, metrics = attempt(mpcc, from_sigma(EULER_START_SIGMA0) if config.get("start") == "euler" else sch, x0)
     runs.append((0, res))
     rounds = 0
-    warm = replace(sch, sigma0=max(sch.sigma_min, min(sch.sigma0, REFINE_SIGMA0)))
+    warm = from_sigma(REFINE_SIGMA0)
     if ref is not None:
         while metrics["success"] and not _within(metrics, ref) and rounds < ref.max_rounds:
             left = remaining()
@@ -137,7 +141,7 @@ def solve(
             if len(mesh) > ref.max_knots:
                 break
             finer = refined_problem(mpcc, res.x, mesh)
-            res_f, metrics_f = attempt(finer, None, None)
+            res_f, metrics_f = attempt(finer, warm, None, from_plan=True)
             rounds += 1
             runs.append((rounds, res_f))
             if not metrics_f["success"]:
@@ -170,6 +174,7 @@ def solve(
     )
 
 
+EULER_START_SIGMA0 = 1e-4  # sigma0 of a collocation solve that starts from the Euler plan
 REFINE_SIGMA0 = 1e-5  # sigma0 of the re-solves: they start from a complementary plan
 
 

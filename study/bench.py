@@ -55,6 +55,59 @@ def bench_case(transcription: str, friction: str, knots: int | None, repeats: in
     }
 
 
+FIDELITY_KNOTS = (10, 20, 30, 40, 60, 80)  # Euler meshes tried for a faithful plan
+
+
+def fidelity_section() -> list[str]:
+    """Time to a faithful plan on the seed task (Ipopt, seed friction): Euler at growing N
+    until its replay is within the fidelity limits, against collocation from N = 10 with
+    its Euler start and mesh refinement. One run each, in this process, one after another."""
+    from study.api import solve
+    from study.validate import FIDELITY_POS, FIDELITY_THETA
+
+    rows = []
+
+    def row(rec, label: str) -> dict:
+        m = rec.metrics
+        return {
+            "transcription": label,
+            "knots": m.get("knots_final", rec.config["knots"]),
+            "success": rec.success,
+            "faithful": rec.faithful,
+            "drift_mm": 1e3 * m.get("drift_pos", float("nan")),
+            "drift_deg": float(np.degrees(m.get("drift_theta", float("nan")))),
+            "wall_s": rec.wall_time,
+            "iterations": rec.iterations,
+        }
+
+    euler_first = None
+    for n in FIDELITY_KNOTS:
+        rec = solve("seed", solver="ipopt", transcription="euler", friction="seed", knots=n, time_limit=300)
+        rows.append(row(rec, "euler"))
+        print(rows[-1], flush=True)
+        if rec.success and rec.faithful:
+            euler_first = rows[-1]
+            break
+    rec = solve("seed", solver="ipopt", transcription="collocation", friction="seed", knots=10, time_limit=300)
+    rows.append(row(rec, "collocation (from N = 10)"))
+    print(rows[-1], flush=True)
+    colloc = rows[-1]
+    lines = [
+        "\n## Time to a faithful plan on the seed task\n",
+        f"Ipopt, seed friction. Faithful: the force replay ends within {1e3 * FIDELITY_POS:g} mm and "
+        f"{np.degrees(FIDELITY_THETA):g} deg of the plan. Euler runs at N = {', '.join(map(str, FIDELITY_KNOTS))} "
+        "until one is faithful; collocation starts at N = 10 (Euler start, then mesh refinement; "
+        "`knots` is its final mesh).\n",
+        *_table(rows),
+    ]
+    if euler_first is not None and colloc["faithful"]:
+        lines.append(
+            f"\nFirst faithful Euler plan: N = {euler_first['knots']}, {euler_first['wall_s']:.1f} s. Collocation: "
+            f"{colloc['wall_s']:.1f} s, ratio collocation / Euler = {colloc['wall_s'] / euler_first['wall_s']:.2f}."
+        )
+    return lines
+
+
 def _table(rows: list[dict]) -> list[str]:
     cols = list(dict.fromkeys(k for r in rows for k in r))
     out = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
@@ -282,7 +335,7 @@ def main(argv: list[str] | None = None) -> int:
         ("euler", "seed", None, repeats),
         ("euler", "complementarity", None, repeats),
         ("euler", "seed", 40, max(1, repeats // 2)),
-        ("collocation", "complementarity", None, 1),
+        ("collocation", "complementarity", None, 1),  # validity only: with_fidelity=False skips refinement
     ]
     rows = []
     for tr, fr, n, r in cases:
@@ -297,6 +350,7 @@ def main(argv: list[str] | None = None) -> int:
         "Wall time covers build, all stages, polish and validation without the replay.\n",
         *_table(rows),
     ]
+    lines += fidelity_section()
     lines += slsqp_section()
     lines += sqp_section()
     Path("results").mkdir(exist_ok=True)

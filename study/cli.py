@@ -1,9 +1,9 @@
 """The ``pushstudy`` command line.
 
     pushstudy solve SCENARIO [--solver ipopt] [--schedule scholtes] [--transcription euler|collocation]
-                             [--knots N] [--friction seed|complementarity] [--out DIR] [--no-figure]
+                             [--knots N] [--friction seed|complementarity] [--time-limit S] [--no-refine]
+                             [--out DIR] [--no-figure]
     pushstudy scenarios                 list shipped scenarios
-    pushstudy summary [--out results]   the foundation summary: every shipped scenario with Ipopt
     pushstudy study CONFIG.toml [--out DIR] [--workers N] [--dask ADDRESS|local]
                                 [--rerun-failed] [--rerun-timeouts] [--quiet] [--no-report]
     pushstudy report RESULTS_DIR        tables, figures and REPORT.md from a study's records
@@ -19,6 +19,8 @@ import sys
 from pathlib import Path
 
 from problems.pushing.transcription import FRICTIONS, TRANSCRIPTIONS
+
+SOLVE_TIME_LIMIT = 600.0  # s, default limit of one `pushstudy solve`
 
 
 class UsageError(Exception):
@@ -42,6 +44,10 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--friction", default="seed", choices=FRICTIONS)
     s.add_argument("--knots", type=int, default=None, help="override task.knots (N >= 2)")
     s.add_argument(
+        "--time-limit", type=float, default=SOLVE_TIME_LIMIT, help=f"s for the whole solve (default {SOLVE_TIME_LIMIT:g})"
+    )
+    s.add_argument("--no-refine", action="store_true", help="collocation: keep the given mesh (no mesh refinement)")
+    s.add_argument(
         "--out",
         type=Path,
         default=None,
@@ -49,9 +55,6 @@ def _parser() -> argparse.ArgumentParser:
     )
     s.add_argument("--no-figure", action="store_true", help="skip trajectory.png")
     sub.add_parser("scenarios", help="list the shipped scenarios")
-    m = sub.add_parser("summary", help="solve every shipped scenario with Ipopt; write a summary table and figures")
-    m.add_argument("--out", type=Path, default=Path("results"))
-    m.add_argument("--solver", default="ipopt")
     st = sub.add_parser("study", help="run a study grid (resumable), then write its tables, figures and report")
     st.add_argument("config", help="a study TOML file, or a shipped config name (default, smoke, scaling)")
     st.add_argument("--out", type=Path, default=None, help="results folder (default results/<study name>)")
@@ -91,10 +94,18 @@ def _cmd_solve(args: argparse.Namespace) -> int:
             scenario = scenario.with_(knots=args.knots)
         get(args.solver)
         schedule = schedule_from(_schedule_arg(args.schedule))
+        if not (args.time_limit > 0 and args.time_limit < float("inf")):
+            raise UsageError(f"--time-limit: must be a positive number of seconds, got {args.time_limit}")
     except (ScenarioError, KeyError, ValueError) as exc:
         raise UsageError(str(exc).strip("'\"")) from None
     rec = solve(
-        scenario, solver=args.solver, schedule=schedule, transcription=args.transcription, friction=args.friction
+        scenario,
+        solver=args.solver,
+        schedule=schedule,
+        transcription=args.transcription,
+        friction=args.friction,
+        time_limit=args.time_limit,
+        refinement=False if args.no_refine else None,
     )
     out = args.out or Path("out") / f"{scenario.name}_{args.transcription}_{args.friction}_N{scenario.knots}"
     write_outputs(rec, out, figure=not args.no_figure)
@@ -146,10 +157,6 @@ def main(argv: list[str] | None = None) -> int:
             for name in shipped_names():
                 print(f"{name:14s} {load_scenario(name).description}")
             return 0
-        if args.command == "summary":
-            from study.summary import run_summary
-
-            return run_summary(args.out, solver=args.solver)
         if args.command == "study":
             return _cmd_study(args)
         if args.command == "report":

@@ -56,4 +56,7 @@ def test_bad_input_exit_2_and_nothing_written(tmp_path):
     assert r.returncode == 2 and "knots" in r.stderr
     r = run("solve", "seed", "--schedule", '{"scheme": "scholtes", "kappa": 2}', "--out", str(out))
     assert r.returncode == 2 and "kappa" in r.stderr
+    for bad_limit in ("0", "-5", "nan", "inf"):
+        r = run("solve", "seed", "--time-limit", bad_limit, "--out", str(out))
+        assert r.returncode == 2 and "--time-limit" in r.stderr, bad_limit
     assert not out.exists()

@@ -58,10 +58,7 @@ def test_mpcc_rejects_mismatched_pairs():
     ],
 )
 def test_seed_task_succeeds(transcription, friction, solver):
-    # validity on the task's own mesh; fidelity and the refinement are tested below
-    rec = solve(
-        "seed", solver=solver, schedule="scholtes", transcription=transcription, friction=friction, refinement=False
-    )
+    rec = solve("seed", solver=solver, schedule="scholtes", transcription=transcription, friction=friction)
     m = rec.metrics
     assert rec.success, m["failed_checks"]
     assert m["constraint_violation"] <= 1e-6 and m["complementarity"] <= 1e-6
@@ -70,12 +67,24 @@ def test_seed_task_succeeds(transcription, friction, solver):
     # the slider ends inside the goal box
     X = rec.mpcc.unpack(rec.x)["X"]
     assert np.all(np.abs(X[-1, :3] - [0.1, 0.1, 0.0]) <= [1e-3 + 1e-6, 1e-3 + 1e-6, 1e-2 + 1e-6])
+    if transcription == "collocation":  # the Euler start and the refinement give a faithful plan
+        assert rec.config["start"] == "euler"
+        assert rec.faithful, (rec.metrics["drift_pos"], rec.metrics["drift_theta"])
+        assert rec.metrics["drift_pos"] <= 1e-3 and rec.metrics["drift_theta"] <= np.radians(0.5)
+        assert rec.metrics["knots_final"] == rec.mpcc.meta["knots"] >= 10
+        assert np.sum(rec.mpcc.meta["mesh"]) == pytest.approx(1.5)
 
 
-def test_seed_task_at_40_knots_is_faithful():
-    rec = solve("seed", solver="ipopt", transcription="euler", friction="seed", knots=40)
-    assert rec.success, rec.metrics["failed_checks"]
-    assert rec.faithful, (rec.metrics["drift_pos"], rec.metrics["drift_theta"])
+def test_euler_drift_shrinks_as_the_mesh_grows():
+    # first order: the replay drift falls with N, and at the scenario's own N = 10 it is
+    # far outside the fidelity limit (which is why collocation is refined instead)
+    drift, faithful = {}, {}
+    for n in (10, 20, 40):
+        rec = solve("seed", solver="ipopt", transcription="euler", friction="seed", knots=n)
+        assert rec.success, rec.metrics["failed_checks"]
+        drift[n], faithful[n] = rec.metrics["drift_pos"], rec.faithful
+    assert drift[10] > 2 * drift[20] > 4 * drift[40]
+    assert drift[10] > 1e-3 and not faithful[10] and faithful[40]
 
 
 def test_huber_speed_is_exact_above_delta_and_c1():
