@@ -71,3 +71,60 @@ def test_unfaithful_plan_is_flagged(resting):
     m = validate(mpcc, bad)
     assert not m["success"]  # the dynamics rows are violated
     assert not m["faithful"] and m["drift_pos"] > 0.05
+
+
+# ---------------------------------------------------------------- thresholds, pinned
+# Each case plants a defect of a chosen size in the exact resting plan: at half its threshold
+# the check passes, at twice its threshold the validator names it. A validator made lenient
+# (or strict) by any factor of 2 or more fails here.
+
+
+def _plant(mpcc, x, check: str, size: float):
+    h = mpcc.meta["dt"]
+    if check == "constraint_violation":  # the fixed start pose moved: a bound and the dynamics rows
+        return set_block(mpcc, x, "X", (0, 0), size)
+    if check == "complementarity":  # a normal force on the left side, with the pusher 5 cm away
+        return set_block(mpcc, x, "lam", (2, 1), size)
+    if check == "penetration":  # the pusher inside the left side by `size`
+        return set_block(mpcc, x, "X", (3, slice(3, 5)), [-0.05 + size, 0.0])
+    if check == "force_gap":  # force x distance: 5 cm away
+        return set_block(mpcc, x, "lam", (2, 1), size / 0.05)
+    if check == "cone":  # tangential force with no normal force
+        return set_block(mpcc, x, "ft", (2, 1), size)
+    if check == "slip":  # 1 N on the left side while the pusher slides along it
+        bad = set_block(mpcc, x, "X", (4, slice(3, 5)), [-0.05, 0.0])
+        bad = set_block(mpcc, bad, "X", (4, 9), size / h)
+        return set_block(mpcc, bad, "lam", (4, 1), 1.0)
+    if check == "goal_excess":  # the final pose outside its tolerance box
+        tol = mpcc.meta["scenario"].goal_tolerance[0]
+        return set_block(mpcc, x, "X", (mpcc.meta["knots"], 0), tol + size)
+    raise AssertionError(check)
+
+
+@pytest.mark.parametrize("check", ["constraint_violation", "complementarity", "penetration", "force_gap", "cone", "slip", "goal_excess"])
+def test_each_residual_check_is_pinned_at_its_threshold(resting, check):
+    from study.validate import THRESHOLDS
+
+    mpcc, x = resting
+    tol = THRESHOLDS[check] if check != "goal_excess" else 1e-6  # GOAL_SLACK
+    inside = validate(mpcc, _plant(mpcc, x, check, 0.5 * tol), with_fidelity=False)
+    outside = validate(mpcc, _plant(mpcc, x, check, 2.0 * tol), with_fidelity=False)
+    assert inside[check] == pytest.approx(0.5 * tol, rel=0.05)
+    assert outside[check] == pytest.approx(2.0 * tol, rel=0.05)
+    assert check not in inside["failed_checks"]
+    assert check in outside["failed_checks"] and not outside["success"]
+
+
+@pytest.mark.parametrize("coordinate, limit", [(0, "drift_pos"), (2, "drift_theta")])
+def test_fidelity_is_pinned_at_its_limits(resting, coordinate, limit):
+    # the plan claims a final pose the replay (a slider at rest, nothing pushing) does not reach
+    from study.validate import THRESHOLDS
+
+    mpcc, x = resting
+    tol = THRESHOLDS[limit]
+    N = mpcc.meta["knots"]
+    for factor, faithful in ((0.5, True), (2.0, False)):
+        m = validate(mpcc, set_block(mpcc, x, "X", (N, coordinate), factor * tol))
+        assert m[limit] == pytest.approx(factor * tol, rel=1e-6)
+        assert m["faithful"] is faithful
+    assert THRESHOLDS["drift_pos"] == pytest.approx(1e-3) and THRESHOLDS["drift_theta"] == pytest.approx(np.radians(0.5))
