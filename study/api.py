@@ -106,11 +106,12 @@ def solve(
         config["refinement"] = ref.to_dict()
     t_build = time.perf_counter() - t0
 
-    def attempt(problem: MPCC, schedule: Schedule, start: np.ndarray | None, from_plan: bool = False):
-        """Solve under ``schedule``. ``from_plan``: the start point is a valid plan interpolated
-        onto a finer mesh, so first only the branch it identifies is polished, and the schedule
-        runs only if that is not valid. (The Euler start is not such a plan: its forces act
-        over whole steps, and the branch it gives collocation's midpoints is not feasible.)"""
+    def attempt(problem: MPCC, schedules: list[Schedule], start: np.ndarray | None, from_plan: bool = False):
+        """Solve under the first of ``schedules`` whose point is valid (the later ones are
+        fallbacks). ``from_plan``: the start point is a valid plan interpolated onto a finer
+        mesh, so first only the branch it identifies is polished. (The Euler start is not such
+        a plan: its forces act over whole steps, and the branch it gives collocation's
+        midpoints is not feasible.)"""
 
         def accept(x: np.ndarray) -> bool:
             return bool(validate(problem, x, with_fidelity=False)["success"])
@@ -119,13 +120,18 @@ def solve(
             res = polish_from(problem, solver, problem.x0, options=options, accept=accept, time_limit=remaining())
             if res.polished:
                 return res, validate(problem, res.x, with_fidelity=with_fidelity)
-        res = run(problem, solver, schedule, options=options, accept=accept, time_limit=remaining(), x0=start)
-        return res, validate(problem, res.x, with_fidelity=with_fidelity)
+        for schedule in schedules:
+            res = run(problem, solver, schedule, options=options, accept=accept, time_limit=remaining(), x0=start)
+            metrics = validate(problem, res.x, with_fidelity=with_fidelity)
+            left = remaining()
+            if metrics["success"] or (left is not None and left <= 0):
+                break
+        return res, metrics
 
     def from_sigma(sigma0: float) -> Schedule:  # the schedule, started no looser than sigma0
         return replace(sch, sigma0=max(sch.sigma_min, min(sch.sigma0, sigma0)))
 
-    res, metrics = attempt(mpcc, from_sigma(EULER_START_SIGMA0) if config.get("start") == "euler" else sch, x0)
+    res, metrics = attempt(mpcc, [from_sigma(EULER_START_SIGMA0)] if config.get("start") == "euler" else [sch], x0)
     runs.append((0, res))
     rounds = 0
     warm = from_sigma(REFINE_SIGMA0)
@@ -141,7 +147,7 @@ def solve(
             if len(mesh) > ref.max_knots:
                 break
             finer = refined_problem(mpcc, res.x, mesh)
-            res_f, metrics_f = attempt(finer, warm, None, from_plan=True)
+            res_f, metrics_f = attempt(finer, [warm, sch], None, from_plan=True)
             rounds += 1
             runs.append((rounds, res_f))
             if not metrics_f["success"]:

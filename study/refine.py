@@ -14,9 +14,9 @@ drifts from the continuous dynamics by millimetres at the scenarios' own N. Refi
 finds the intervals that cause the drift and bisects them:
 
 1. solve the collocation MPCC on the mesh ``h_0 .. h_{N-1}``;
-2. replay every interval n alone from the plan's knot state ``y_n`` under the plan's
-   interpolated forces (:mod:`study.replay`), giving the local defect ``e_n = y(t_{n+1}) - y_{n+1}``;
-3. weigh it by its effect on the end pose: ``E_n = |e_pos| + |e_vel| (T - t_{n+1})``
+2. replay the plan under its interpolated forces (:mod:`study.replay`) and charge each
+   interval n what it adds to the replay's error at the knots, ``d_n = e_{n+1} - e_n``;
+3. weigh it by its effect on the end pose: ``E_n = |d_pos| + |d_vel| (T - t_{n+1})``
    (m; the same for the angle with omega, rad);
 4. stop when the whole replay ends within ``tol_pos`` / ``tol_theta`` of the plan;
    otherwise bisect every interval with ``E_n > share * tol`` (at least the worst one), start
@@ -27,7 +27,6 @@ finds the intervals that cause the drift and bisects them:
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -35,7 +34,7 @@ import numpy as np
 
 from problems.mpcc import MPCC
 from problems.pushing.transcription import build
-from study.replay import REPLAY_TIME_LIMIT, integrate, lagrange3
+from study.replay import replay
 from study.validate import FIDELITY_POS, FIDELITY_THETA, contact_points_body, push_forces_body, pushing_trajectory
 
 
@@ -101,22 +100,26 @@ def interpolate_plan(traj: dict[str, Any], times: np.ndarray) -> dict[str, np.nd
 
 
 def interval_defects(mpcc: MPCC, x: np.ndarray) -> np.ndarray:
-    """(N, 2): weighted local replay defects ``E_n`` (m, rad) of a collocation point."""
+    """(N, 2): weighted replay defects ``E_n`` (m, rad) of the intervals of a collocation point.
+
+    One replay of the whole plan (:func:`study.replay.replay`) gives the error
+    ``e_k = y(t_k) - y_k`` at every knot; interval n is charged what it adds,
+    ``d_n = e_{n+1} - e_n``, weighted by the time left:
+    ``E_n = |d_pos| + |d_vel| (T - t_{n+1})`` (and the same for the angle with omega).
+    """
     sc = mpcc.meta["scenario"]
     traj = pushing_trajectory(mpcc, x)
     t, X = traj["t"], traj["X"]
     fb, pb = push_forces_body(sc, traj["lam"], traj["ft"]), contact_points_body(X)
-    fc, pc = push_forces_body(sc, traj["lam_c"], traj["ft_c"]), contact_points_body(traj["XC"])
-    deadline = time.perf_counter() + REPLAY_TIME_LIMIT
-    out = np.zeros((len(t) - 1, 2))
-    for n in range(len(t) - 1):
-        y0 = np.r_[X[n, 0:3], X[n, 5:8]]
-        force = lagrange3(fb[n], fc[n], fb[n + 1], t[n], t[n + 1])
-        point = lagrange3(pb[n], pc[n], pb[n + 1], t[n], t[n + 1])
-        e = integrate(y0, (t[n], t[n + 1]), force, point, sc, deadline) - np.r_[X[n + 1, 0:3], X[n + 1, 5:8]]
-        rest = t[-1] - t[n + 1]
-        out[n] = [np.hypot(e[0], e[1]) + np.hypot(e[3], e[4]) * rest, abs(e[2]) + abs(e[5]) * rest]
-    return out
+    mid = (push_forces_body(sc, traj["lam_c"], traj["ft_c"]), contact_points_body(traj["XC"]))
+    Y = replay(sc, t, X, fb, pb, "quadratic", midpoints=mid)
+    err = Y - np.c_[X[:, 0:3], X[:, 5:8]]
+    d = np.diff(err, axis=0)
+    rest = t[-1] - t[1:]
+    return np.c_[
+        np.hypot(d[:, 0], d[:, 1]) + np.hypot(d[:, 3], d[:, 4]) * rest,
+        np.abs(d[:, 2]) + np.abs(d[:, 5]) * rest,
+    ]
 
 
 def refined_mesh(mesh: np.ndarray, defects: np.ndarray, ref: Refinement) -> np.ndarray:

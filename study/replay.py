@@ -10,13 +10,14 @@ with the planned body-frame push force ``F_B`` applied at the planned body-frame
 point ``p_B`` (a force-controlled pusher holding its contact point), interpolated between
 knots as the transcription assumes ("previous": row n over [t_n, t_{n+1}]; "linear";
 "quadratic": Lagrange through knot, midpoint and knot).
-Coulomb friction is regularised only below ``V_REG`` = 1e-6 m/s and integrated with
-LSODA (automatic stiff/non-stiff switching) at tight tolerances, so the replay is Coulomb's
-law to within ~1e-6 m/s (a resting body under a load below the friction limit creeps at
-most ~1e-6 m/s); a body at rest under no load stays at rest. LSODA rather than Radau: on
-a collocation plan that holds the slider at rest under load, Radau's finite-difference
-Jacobians of the near-discontinuous friction overflowed and it ran > 300 s; LSODA took
-0.11 s and BDF 60 s, and both ended within 1e-10 m of each other.
+Coulomb friction is regularised only below ``V_REG`` = 1e-6 m/s and integrated at tight
+tolerances, so the replay is Coulomb's law to within ~1e-6 m/s (a resting body under a load
+below the friction limit creeps at most ~1e-6 m/s); a body at rest under no load stays at
+rest. The near-discontinuous friction makes the stiffness of a plan hard to predict, and
+no one implicit method is fast on every plan, so the replay tries ``METHODS`` in turn, each
+with its own budget of computing time: LSODA (automatic stiff/non-stiff switching), then
+BDF, then Radau. Where more than one finishes they agree to ~1e-10 m
+(``tests/test_physics.py``).
 """
 
 from __future__ import annotations
@@ -29,9 +30,9 @@ from scipy.integrate import solve_ivp
 from problems import geometry as geo
 
 V_REG = 1e-6  # m/s (1e-7 made the stiff integrators crawl on resting bodies under load)
-REPLAY_TIME_LIMIT = 20.0  # s of computing per replay (all intervals); beyond it the replay fails (unfaithful)
+REPLAY_TIME_LIMIT = 10.0  # s of computing per replay method (all intervals); past it the next method is tried
 RTOL, ATOL = 1e-10, 1e-12
-METHOD = "LSODA"
+METHODS = ("LSODA", "BDF", "Radau")  # tried in turn; the replay fails (unfaithful) when none finishes
 
 
 def slider_rhs(y: np.ndarray, force_body: np.ndarray, point_body: np.ndarray, scenario) -> np.ndarray:
@@ -52,21 +53,32 @@ def _constant(value):
     return lambda t: c
 
 
+class ReplayTimeout(RuntimeError):
+    """One integration method ran out of its computing budget."""
+
+
 def integrate(
-    y0: np.ndarray, t_span: tuple[float, float], force_body, point_body, scenario, deadline: float | None = None
+    y0: np.ndarray,
+    t_span: tuple[float, float],
+    force_body,
+    point_body,
+    scenario,
+    deadline: float | None = None,
+    method: str = METHODS[0],
 ) -> np.ndarray:
-    """Integrate over t_span with force/point given as constants or callables of t; raises after
-    ``deadline`` (a ``time.perf_counter()`` value; default REPLAY_TIME_LIMIT from now)."""
+    """Integrate over t_span with force/point given as constants or callables of t; raises
+    ReplayTimeout after ``deadline`` (a ``time.perf_counter()`` value; default
+    REPLAY_TIME_LIMIT from now)."""
     fb = force_body if callable(force_body) else _constant(force_body)
     pb = point_body if callable(point_body) else _constant(point_body)
     deadline = time.perf_counter() + REPLAY_TIME_LIMIT if deadline is None else deadline
 
     def rhs(t: float, y: np.ndarray) -> np.ndarray:
         if time.perf_counter() > deadline:
-            raise RuntimeError(f"replay integration exceeded {REPLAY_TIME_LIMIT} s")
+            raise ReplayTimeout(f"replay integration ({method}) exceeded {REPLAY_TIME_LIMIT} s")
         return slider_rhs(y, fb(t), pb(t), scenario)
 
-    sol = solve_ivp(rhs, t_span, y0, method=METHOD, rtol=RTOL, atol=ATOL)
+    sol = solve_ivp(rhs, t_span, y0, method=method, rtol=RTOL, atol=ATOL)
     if not sol.success:
         raise RuntimeError(f"replay integration failed: {sol.message}")
     return sol.y[:, -1]
@@ -99,9 +111,21 @@ def replay(
     """
     if interpolation == "quadratic" and midpoints is None:
         raise ValueError("interpolation 'quadratic' needs the midpoint forces and points")
+    if interpolation not in ("previous", "linear", "quadratic"):
+        raise ValueError(f"interpolation: {interpolation!r} is not 'previous', 'linear' or 'quadratic'")
+    failures = []
+    for method in METHODS:
+        try:
+            return _replay(scenario, times, states, force_body, point_body, interpolation, midpoints, method)
+        except ReplayTimeout as exc:
+            failures.append(str(exc))
+    raise RuntimeError("; ".join(failures))
+
+
+def _replay(scenario, times, states, force_body, point_body, interpolation, midpoints, method) -> np.ndarray:
     y = np.r_[states[0, 0:3], states[0, 5:8]].astype(float)
     out = [y]
-    deadline = time.perf_counter() + REPLAY_TIME_LIMIT  # for the whole replay
+    deadline = time.perf_counter() + REPLAY_TIME_LIMIT  # for the whole replay with this method
     for n in range(len(times) - 1):
         t0, t1 = times[n], times[n + 1]
         if interpolation == "previous":
@@ -112,11 +136,9 @@ def replay(
                 return lambda t: a[n] + (t - t0) / (t1 - t0) * (a[n + 1] - a[n])
 
             fb, pb = lerp(force_body), lerp(point_body)
-        elif interpolation == "quadratic":
+        else:
             fb = lagrange3(force_body[n], midpoints[0][n], force_body[n + 1], t0, t1)
             pb = lagrange3(point_body[n], midpoints[1][n], point_body[n + 1], t0, t1)
-        else:
-            raise ValueError(f"interpolation: {interpolation!r} is not 'previous', 'linear' or 'quadratic'")
-        y = integrate(y, (t0, t1), fb, pb, scenario, deadline)
+        y = integrate(y, (t0, t1), fb, pb, scenario, deadline, method)
         out.append(y)
     return np.array(out)

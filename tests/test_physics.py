@@ -86,3 +86,14 @@ def test_casadi_model_matches_independent_replay(scenario):
         fb = -lv @ n + fv @ t
         ref = slider_rhs(np.r_[xv[0:3], xv[5:8]], fb, pb, scenario)[3:6]
         assert np.allclose(a[:3], ref, rtol=1e-6, atol=1e-9)
+
+
+@pytest.mark.parametrize("method", ["LSODA", "BDF", "Radau"])
+def test_every_replay_method_stops_a_slide_at_v2_over_2mug(method):
+    # the replay falls back from one implicit method to the next: each is Coulomb's law
+    sc = load_scenario("translate")
+    v0 = 0.4
+    t_stop = v0 / (sc.mu_table * G)
+    y = integrate(np.array([0, 0, 0, v0, 0, 0]), (0, 2 * t_stop), np.zeros(2), np.zeros(2), sc, method=method)
+    assert y[0] == pytest.approx(v0**2 / (2 * sc.mu_table * G), abs=1e-6)
+    assert abs(y[3]) < 1e-6
