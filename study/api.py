@@ -128,8 +128,11 @@ def solve(
                 break
         return res, metrics
 
-    def from_sigma(sigma0: float) -> Schedule:  # the schedule, started no looser than sigma0
-        return replace(sch, sigma0=max(sch.sigma_min, min(sch.sigma0, sigma0)))
+    def from_sigma(sigma0: float) -> Schedule:
+        """The schedule for a start close to a plan: begun no looser than sigma0, with the
+        polish tried after every stage (such stages are often degenerate well before their
+        sigma is small, while the branch they identify is already right)."""
+        return replace(sch, sigma0=max(sch.sigma_min, min(sch.sigma0, sigma0)), polish_each_stage=True)
 
     res, metrics = attempt(mpcc, [from_sigma(EULER_START_SIGMA0)] if config.get("start") == "euler" else [sch], x0)
     runs.append((0, res))

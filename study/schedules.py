@@ -9,6 +9,10 @@ with exploding multipliers next to a degenerate pair); the next stage starts fro
 The run stops early once a usable point is complementary to ``comp_tol``
 (max_i min(|G_i|, |H_i|) and sign violations).
 
+With ``polish_each_stage`` the polish is tried after every usable stage, and the run ends
+as soon as one is accepted (for starts that are already close to a solution, such as a
+collocation plan started from the Euler plan).
+
 Recovery: a failed stage is retried from the last good point at the geometric mean of the
 failed and the last good sigma, with a gentler reduction afterwards (``kappa <- sqrt(kappa)``),
 at most ``max_recoveries`` times. Polish: from the final relaxed point, the active branch of
@@ -46,6 +50,7 @@ class Schedule:
     comp_tol: float = 1e-6
     max_recoveries: int = 3
     polish: bool = True
+    polish_each_stage: bool = False  # try the polish after every usable stage; stop once it is accepted
     feas_tol: float = 1e-6
     name: str = ""
 
@@ -217,6 +222,11 @@ def run(
             last_good, kind = sigma, "relax"
             if sch.scheme == "exact" or stage.complementarity <= sch.comp_tol or sigma <= sch.sigma_min:
                 break
+            if sch.polish_each_stage and sch.polish and accept is not None and mpcc.npairs:
+                left = None if time_limit is None else remaining()
+                _polish(mpcc, backend, out, options if left is None else dict(options or {}) | {"max_wall_time": left}, accept)
+                if out.polished:
+                    return out
             sigma = sch.next_sigma(sigma, kappa)
         else:
             if sch.scheme == "exact" or recoveries >= sch.max_recoveries:
