@@ -82,6 +82,7 @@ def solve(
     t0 = time.perf_counter()
     sch = schedule_from(schedule)
     config: dict[str, Any] = {"solver": solver, "schedule": sch.to_dict(), "options": dict(options or {})}
+
     def remaining() -> float | None:
         return None if time_limit is None else time_limit - (time.perf_counter() - t0)
 
@@ -92,19 +93,20 @@ def solve(
         scenario = load_scenario(problem)
         mpcc = build_pushing(scenario, transcription=transcription, friction=friction, knots=knots)
         config |= {"transcription": transcription, "friction": friction, "knots": mpcc.meta["knots"]}
-        if transcription == "collocation" and x0 is None:  # start from the Euler plan (study.refine)
-            coarse = build_pushing(scenario, transcription="euler", friction=friction, knots=knots)
-            first = run(coarse, solver, sch, options=options, time_limit=remaining())
-            runs.append((-1, first))
-            config["start"] = "guess"  # the default guess when the Euler plan is not valid
-            if validate(coarse, first.x, with_fidelity=False)["success"]:
-                guess = euler_start(coarse.unpack(first.x))
-                mpcc = build_pushing(scenario, transcription=transcription, friction=friction, knots=knots, guess=guess)
-                config["start"] = "euler"
+    t_build = time.perf_counter() - t0  # s building the MPCC; the solves report their own set-up
+    if not isinstance(problem, MPCC) and transcription == "collocation" and x0 is None:
+        # start from the Euler plan of the same task, solved by the same backend (study.refine)
+        coarse = build_pushing(scenario, transcription="euler", friction=friction, knots=knots)
+        first = run(coarse, solver, sch, options=options, time_limit=remaining())
+        runs.append((-1, first))
+        config["start"] = "guess"  # the default guess when the Euler plan is not valid
+        if validate(coarse, first.x, with_fidelity=False)["success"]:
+            guess = euler_start(coarse.unpack(first.x))
+            mpcc = build_pushing(scenario, transcription=transcription, friction=friction, knots=knots, guess=guess)
+            config["start"] = "euler"
     ref = refinement_from(refinement, mpcc) if with_fidelity else None  # refinement is judged by the replay
     if ref is not None:
         config["refinement"] = ref.to_dict()
-    t_build = time.perf_counter() - t0
 
     def attempt(problem: MPCC, schedules: list[Schedule], start: np.ndarray | None, from_plan: bool = False):
         """Solve under the first of ``schedules`` whose point is valid (the later ones are

@@ -133,6 +133,26 @@ def test_polish_is_discarded_when_the_validator_rejects_it():
     np.testing.assert_allclose(out.x, run(mpcc, "ipopt", {"scheme": "scholtes", "max_stages": 1, "polish": False}).x)
 
 
+def test_polish_each_stage_stops_at_the_first_accepted_polish():
+    from study.schedules import run
+
+    mpcc = PROBLEMS["kth3"]()
+
+    def accept(x):
+        return bool(validate(mpcc, x)["success"])
+
+    full = run(mpcc, "ipopt", {"scheme": "scholtes"}, accept=accept)
+    early = run(mpcc, "ipopt", {"scheme": "scholtes", "polish_each_stage": True}, accept=accept)
+    assert [s.kind for s in early.stages] == ["relax", "polish"]  # the first stage's branch is right
+    assert early.polished and early.stages[-1].accepted
+    assert len(full.stages) > len(early.stages)
+    np.testing.assert_allclose(early.x, KNOWN_POINTS["kth3"], atol=1e-8)
+    # a rejected polish does not stop the schedule
+    never = run(mpcc, "ipopt", {"scheme": "scholtes", "polish_each_stage": True}, accept=lambda x: False)
+    kinds = [s.kind for s in never.stages]
+    assert kinds.count("relax") == len([s for s in full.stages if s.kind == "relax"]) and not never.polished
+
+
 @pytest.mark.parametrize("scheme", SCHEMES)
 def test_every_scheme_runs_on_the_seed_scenario_with_stage_records(scheme):
     rec = solve("seed", solver="ipopt", schedule=scheme, with_fidelity=False, time_limit=120)
