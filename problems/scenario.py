@@ -46,6 +46,10 @@ _SCHEMA: dict[str, dict[str, bool] | None] = {
 }
 
 
+MAX_KNOTS = 400  # intervals: an MPCC of this size already takes minutes per solve on one core
+MAX_POINTS = 64  # vertices or support points: each adds rows at every knot
+
+
 class ScenarioError(ValueError):
     """A scenario field is missing or invalid; the message names the field and the fix."""
 
@@ -201,6 +205,8 @@ def validate(raw: dict[str, Any], source: str = "") -> Scenario:
 
     s = raw["slider"]
     vertices = _points(s["vertices"], "slider.vertices", 3)
+    if len(vertices) > MAX_POINTS:
+        raise ScenarioError(f"slider.vertices: at most {MAX_POINTS} vertices, got {len(vertices)}")
     v = np.array(vertices)
     area = geo.signed_area(v)
     if area < 0:
@@ -224,6 +230,8 @@ def validate(raw: dict[str, Any], source: str = "") -> Scenario:
         inertia = geo.polar_inertia(v, mass)
     if "support_points" in s:
         support = _points(s["support_points"], "slider.support_points", 1)
+        if len(support) > MAX_POINTS:
+            raise ScenarioError(f"slider.support_points: at most {MAX_POINTS} points, got {len(support)}")
         r = np.array(support)
         if np.any(geo.point_polygon_signed_distance(r, v) > 1e-12):
             raise ScenarioError("slider.support_points: every support point must lie inside the polygon")
@@ -266,8 +274,8 @@ def validate(raw: dict[str, Any], source: str = "") -> Scenario:
     knots = t["knots"]
     if isinstance(knots, bool) or not isinstance(knots, int):
         raise ScenarioError(f"task.knots: expected an integer, got {knots!r}")
-    if knots < 2:
-        raise ScenarioError(f"task.knots: must be >= 2, got {knots}")
+    if not 2 <= knots <= MAX_KNOTS:
+        raise ScenarioError(f"task.knots: must be between 2 and {MAX_KNOTS}, got {knots}")
     c = raw["cost"]
     q = _vec(c["Q"], "cost.Q", 3, nonneg=True)
     rr = _vec(c["R"], "cost.R", 2, nonneg=True)

@@ -81,6 +81,7 @@ def _schedule_arg(text: str):
 
 def _cmd_solve(args: argparse.Namespace) -> int:
     from problems import ScenarioError, load_scenario
+    from problems.scenario import MAX_KNOTS
     from solvers import get
     from study.api import solve
     from study.outputs import write_outputs
@@ -89,8 +90,8 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     try:
         scenario = load_scenario(args.scenario)
         if args.knots is not None:
-            if args.knots < 2:
-                raise UsageError(f"--knots: must be >= 2, got {args.knots}")
+            if not 2 <= args.knots <= MAX_KNOTS:
+                raise UsageError(f"--knots: must be between 2 and {MAX_KNOTS}, got {args.knots}")
             scenario = scenario.with_(knots=args.knots)
         get(args.solver)
         schedule = schedule_from(_schedule_arg(args.schedule))

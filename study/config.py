@@ -40,6 +40,8 @@ from typing import Any
 
 import numpy as np
 
+from problems.scenario import MAX_KNOTS
+
 CONFIG_DIR = Path(__file__).with_name("configs")
 STUDY_KEYS = {"name", "description", "repetitions", "time_limit", "grid"}
 GRID_KEYS = {
@@ -184,8 +186,8 @@ def _check_grid(g: dict[str, Any], where: str) -> None:
             raise _err(f"{where}.frictions[{i}]", f"{f!r} is not one of {FRICTIONS}")
     if "knots" in g:
         for i, k in enumerate(_list(g["knots"], f"{where}.knots", int)):
-            if isinstance(k, bool) or k < 2:
-                raise _err(f"{where}.knots[{i}]", f"must be an integer >= 2, got {k!r}")
+            if isinstance(k, bool) or not 2 <= k <= MAX_KNOTS:
+                raise _err(f"{where}.knots[{i}]", f"must be an integer between 2 and {MAX_KNOTS}, got {k!r}")
     for i, s in enumerate(_list(g["solvers"], f"{where}.solvers", (str, dict))):
         w = f"{where}.solvers[{i}]"
         if isinstance(s, dict):

@@ -60,3 +60,25 @@ def test_bad_input_exit_2_and_nothing_written(tmp_path):
         r = run("solve", "seed", "--time-limit", bad_limit, "--out", str(out))
         assert r.returncode == 2 and "--time-limit" in r.stderr, bad_limit
     assert not out.exists()
+
+
+def test_a_huge_mesh_or_polygon_is_refused_at_once(tmp_path):
+    import math
+
+    out = tmp_path / "o"
+    big = tmp_path / "big.toml"
+    big.write_text((SCENARIO_DIR / "seed.toml").read_text().replace("knots = 10 ", "knots = 100000 "))
+    r = run("solve", str(big), "--out", str(out))
+    assert r.returncode == 2 and "task.knots" in r.stderr and "400" in r.stderr
+    r = run("solve", "seed", "--knots", "100000", "--out", str(out))
+    assert r.returncode == 2 and "--knots" in r.stderr
+    angles = [2 * math.pi * k / 1000 for k in range(1000)]
+    ring = ", ".join(f"[{0.05 * math.cos(a):.9f}, {0.05 * math.sin(a):.9f}]" for a in angles)
+    poly = tmp_path / "poly.toml"
+    text = (SCENARIO_DIR / "seed.toml").read_text()
+    start = text.index("vertices = ")
+    end = text.index("\n", start)
+    poly.write_text(text[:start] + f"vertices = [{ring}]" + text[end:])
+    r = run("solve", str(poly), "--out", str(out))
+    assert r.returncode == 2 and "slider.vertices" in r.stderr and "64" in r.stderr
+    assert not out.exists()
