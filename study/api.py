@@ -161,7 +161,6 @@ def solve(
         metrics["refinement_rounds"] = rounds
         metrics["knots_final"] = mpcc.meta["knots"]
     wall = time.perf_counter() - t0
-    every = [s for _, r in runs for s in r.stages]
     return RunRecord(
         problem=mpcc.name,
         solver=solver,
@@ -177,7 +176,7 @@ def solve(
         wall_time=wall,
         metrics=metrics,
         x=res.x,
-        stages=[dict(vars(s)) | {"round": k} for k, r in runs for s in r.stages] if every else [],
+        stages=[dict(vars(s)) | {"round": k} for k, r in runs for s in r.stages],
         trace=[t | {"round": k} for k, r in runs for t in r.trace],
         evaluations={k: sum(r.evaluations.get(k, 0) for _, r in runs) for k in res.evaluations},
         config=config,

@@ -14,7 +14,7 @@ drifts from the continuous dynamics by millimetres at the scenarios' own N. Refi
 finds the intervals that cause the drift and bisects them:
 
 1. solve the collocation MPCC on the mesh ``h_0 .. h_{N-1}``;
-2. replay the plan under its interpolated forces (:mod:`study.replay`) and charge each
+2. replay the plan under its interpolated forces (:func:`study.validate.replay_plan`) and charge each
    interval n what it adds to the replay's error at the knots, ``d_n = e_{n+1} - e_n``;
 3. weigh it by its effect on the end pose: ``E_n = |d_pos| + |d_vel| (T - t_{n+1})``
    (m; the same for the angle with omega, rad);
@@ -34,8 +34,8 @@ import numpy as np
 
 from problems.mpcc import MPCC
 from problems.pushing.transcription import build
-from study.replay import replay
-from study.validate import FIDELITY_POS, FIDELITY_THETA, contact_points_body, push_forces_body, pushing_trajectory
+from study.replay import lagrange3
+from study.validate import FIDELITY_POS, FIDELITY_THETA, pushing_trajectory, replay_plan
 
 
 @dataclass(frozen=True)
@@ -64,13 +64,12 @@ class Refinement:
 
 def _interpolants(traj: dict[str, Any]):
     """Piecewise interpolants of a collocation plan: x(t), u(t) quadratic, lam(t), ft(t) linear."""
-    t, tc = traj["t"], traj["tc"]
+    t = traj["t"]
 
     def quad(knot: np.ndarray, mid: np.ndarray):
         def at(s: float) -> np.ndarray:
             n = int(np.clip(np.searchsorted(t, s, side="right") - 1, 0, len(t) - 2))
-            tau = (s - t[n]) / (t[n + 1] - t[n])
-            return knot[n] * (2 * tau - 1) * (tau - 1) + mid[n] * 4 * tau * (1 - tau) + knot[n + 1] * tau * (2 * tau - 1)
+            return lagrange3(knot[n], mid[n], knot[n + 1], t[n], t[n + 1])(s)
 
         return at
 
@@ -82,12 +81,12 @@ def _interpolants(traj: dict[str, Any]):
         "U": quad(traj["U"], traj["UC"]),
         "lam": lin(traj["lam"]),
         "ft": lin(traj["ft"]),
-    }, tc
+    }
 
 
 def interpolate_plan(traj: dict[str, Any], times: np.ndarray) -> dict[str, np.ndarray]:
     """Start blocks (X, XC, U, UC, lam, ft) for the knot ``times`` from a collocation plan."""
-    f, _ = _interpolants(traj)
+    f = _interpolants(traj)
     mids = (times[:-1] + times[1:]) / 2
     return {
         "X": np.array([f["X"](s) for s in times]),
@@ -102,17 +101,14 @@ def interpolate_plan(traj: dict[str, Any], times: np.ndarray) -> dict[str, np.nd
 def interval_defects(mpcc: MPCC, x: np.ndarray) -> np.ndarray:
     """(N, 2): weighted replay defects ``E_n`` (m, rad) of the intervals of a collocation point.
 
-    One replay of the whole plan (:func:`study.replay.replay`) gives the error
+    One replay of the whole plan (:func:`study.validate.replay_plan`) gives the error
     ``e_k = y(t_k) - y_k`` at every knot; interval n is charged what it adds,
     ``d_n = e_{n+1} - e_n``, weighted by the time left:
     ``E_n = |d_pos| + |d_vel| (T - t_{n+1})`` (and the same for the angle with omega).
     """
-    sc = mpcc.meta["scenario"]
     traj = pushing_trajectory(mpcc, x)
     t, X = traj["t"], traj["X"]
-    fb, pb = push_forces_body(sc, traj["lam"], traj["ft"]), contact_points_body(X)
-    mid = (push_forces_body(sc, traj["lam_c"], traj["ft_c"]), contact_points_body(traj["XC"]))
-    Y = replay(sc, t, X, fb, pb, "quadratic", midpoints=mid)
+    Y = replay_plan(mpcc.meta["scenario"], traj)
     err = Y - np.c_[X[:, 0:3], X[:, 5:8]]
     d = np.diff(err, axis=0)
     rest = t[-1] - t[1:]

@@ -90,8 +90,9 @@ def push_forces_body(scenario, lam: np.ndarray, ft: np.ndarray) -> np.ndarray:
     return -lam @ n + ft @ t
 
 
-def fidelity(scenario, traj: dict[str, Any]) -> dict[str, float]:
-    """Final-pose drift of the force replay from the plan (m and rad)."""
+def replay_plan(scenario, traj: dict[str, Any]) -> np.ndarray:
+    """Slider states (N+1, 6) at the knots, replayed under the plan's forces and contact
+    points, interpolated between knots as the transcription assumes (:mod:`study.replay`)."""
     from study.replay import replay
 
     X, lam, ft = traj["X"], traj["lam"], traj["ft"]
@@ -100,7 +101,12 @@ def fidelity(scenario, traj: dict[str, Any]) -> dict[str, float]:
     mid = None
     if traj["interpolation"] == "quadratic":
         mid = (push_forces_body(scenario, traj["lam_c"], traj["ft_c"]), contact_points_body(traj["XC"]))
-    Y = replay(scenario, traj["t"], X, fb, pb, traj["interpolation"], midpoints=mid)
+    return replay(scenario, traj["t"], X, fb, pb, traj["interpolation"], midpoints=mid)
+
+
+def fidelity(scenario, traj: dict[str, Any]) -> dict[str, float]:
+    """Final-pose drift of the force replay from the plan (m and rad)."""
+    X, Y = traj["X"], replay_plan(scenario, traj)
     d = Y[-1, 0:3] - X[-1, 0:3]
     return {
         "drift_pos": float(np.hypot(d[0], d[1])),
