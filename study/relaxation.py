@@ -44,18 +44,22 @@ SCHEMES = (
 )
 
 
-def _bounded_variable(expr: ca.SX, x: ca.SX, lbx: np.ndarray) -> np.ndarray:
-    """For each entry of expr: True when it is a single variable of x with lower bound >= 0."""
-    out = np.zeros(expr.numel(), bool)
+def _variable_index(expr: ca.SX, x: ca.SX) -> np.ndarray:
+    """For each entry of expr: the index in x of the single variable it is, else -1."""
+    out = np.full(expr.numel(), -1)
     if not isinstance(expr, ca.SX) or expr.numel() == 0:
         return out
-    jac = ca.Function("j", [x], [ca.jacobian(expr, x)])(np.zeros(x.numel()))
-    jac = ca.DM(jac).full() if jac.numel() else np.zeros((expr.numel(), x.numel()))
+    jac = ca.DM(ca.Function("j", [x], [ca.jacobian(expr, x)])(np.zeros(x.numel()))).full()
     for i in range(expr.numel()):
         if expr[i].is_symbolic():
-            j = int(np.flatnonzero(jac[i])[0])
-            out[i] = lbx[j] >= 0
+            out[i] = int(np.flatnonzero(jac[i])[0])
     return out
+
+
+def _bounded_variable(expr: ca.SX, x: ca.SX, lbx: np.ndarray) -> np.ndarray:
+    """For each entry of expr: True when it is a single variable of x with lower bound >= 0."""
+    idx = _variable_index(expr, x)
+    return (idx >= 0) & (lbx[np.maximum(idx, 0)] >= 0)
 
 
 def relax(mpcc: MPCC, scheme: str, s_max: float = 1e3) -> NLP:
@@ -132,24 +136,54 @@ def relax(mpcc: MPCC, scheme: str, s_max: float = 1e3) -> NLP:
     )
 
 
-def branch_nlp(mpcc: MPCC) -> NLP:
-    """The MPCC with its pairs as plain rows ``[G; H]``; a branch is chosen through their bounds.
+class Branches:
+    """The MPCC's branch NLPs: ``G_i = 0, H_i >= 0`` or ``G_i >= 0, H_i = 0`` per pair, an
+    ordinary NLP with sigma = 0 (used by polishing).
 
-    With bounds ``G_i in [0, 0], H_i >= 0`` (or the other way round) per pair this is the
-    tightened NLP of the active branch, an ordinary NLP with sigma = 0 (used by polishing).
+    A side that is a single variable with lower bound 0 (a force, a gap or slip slack, a
+    speed) is fixed through that variable's upper bound, the others are rows ``[G; H]``
+    whose bounds choose the branch. Bounds instead of rows matter: a variable shared by
+    several pairs (a collocation knot force pairs with the gaps of its knot and of both
+    adjacent midpoints) would otherwise be fixed by several identical rows, a rank-deficient
+    Jacobian on which the interior point spends many factorisations per iteration.
     """
-    return NLP(
-        x=mpcc.x,
-        f=mpcc.f,
-        g=ca.vertcat(mpcc.g, mpcc.G, mpcc.H),
-        lbg=np.r_[mpcc.lbg, np.zeros(2 * mpcc.npairs)],
-        ubg=np.r_[mpcc.ubg, np.full(2 * mpcc.npairs, np.inf)],
-        lbx=mpcc.lbx,
-        ubx=mpcc.ubx,
-        x0=mpcc.x0,
-        p=mpcc.p,
-        p_value=mpcc.p_value,
-        name=f"{mpcc.name}/branch",
-        blocks=mpcc.blocks,
-        meta=mpcc.meta | {"scheme": "branch"},
-    )
+
+    def __init__(self, mpcc: MPCC) -> None:
+        self.mpcc = mpcc
+        # a side that is a variable with lower bound exactly 0 is fixed through its upper bound
+        self.g_var, self.h_var = (
+            np.where((i >= 0) & (mpcc.lbx[np.maximum(i, 0)] == 0), i, -1)
+            for i in (_variable_index(mpcc.G, mpcc.x), _variable_index(mpcc.H, mpcc.x))
+        )
+        self.g_rows = np.flatnonzero(self.g_var < 0)
+        self.h_rows = np.flatnonzero(self.h_var < 0)
+        k = self.g_rows.size + self.h_rows.size
+        self.base = NLP(
+            x=mpcc.x,
+            f=mpcc.f,
+            g=ca.vertcat(mpcc.g, *(e[r.tolist()] for e, r in ((mpcc.G, self.g_rows), (mpcc.H, self.h_rows)) if r.size)),
+            lbg=np.r_[mpcc.lbg, np.zeros(k)],
+            ubg=np.r_[mpcc.ubg, np.full(k, np.inf)],
+            lbx=mpcc.lbx,
+            ubx=mpcc.ubx,
+            x0=mpcc.x0,
+            p=mpcc.p,
+            p_value=mpcc.p_value,
+            name=f"{mpcc.name}/branch",
+            blocks=mpcc.blocks,
+            meta=mpcc.meta | {"scheme": "branch"},
+        )
+
+    def nlp(self, on_g: np.ndarray) -> NLP:
+        """The branch with ``G_i = 0`` where ``on_g[i]`` and ``H_i = 0`` elsewhere."""
+        on_g = np.asarray(on_g, bool).ravel()
+        if on_g.size != self.mpcc.npairs:
+            raise ValueError(f"on_g: {on_g.size} values for {self.mpcc.npairs} pairs")
+        ubx = self.base.ubx.copy()
+        ubx[self.g_var[on_g & (self.g_var >= 0)]] = 0.0
+        ubx[self.h_var[~on_g & (self.h_var >= 0)]] = 0.0
+        m = self.mpcc.ng
+        ubg = self.base.ubg.copy()
+        ubg[m : m + self.g_rows.size][on_g[self.g_rows]] = 0.0
+        ubg[m + self.g_rows.size :][~on_g[self.h_rows]] = 0.0
+        return self.base.with_bounds(ubg=ubg, ubx=ubx)

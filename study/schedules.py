@@ -32,7 +32,7 @@ import numpy as np
 
 from problems.mpcc import MPCC
 from solvers import get as get_backend
-from study.relaxation import SCHEMES, branch_nlp, relax
+from study.relaxation import SCHEMES, Branches, relax
 
 RULES = ("geometric", "superlinear")
 
@@ -266,13 +266,8 @@ def polish_from(
 
 def _polish(mpcc: MPCC, backend, out: ScheduleRun, options, accept) -> None:
     g, h = mpcc.pair_values(out.x)
-    base = mpcc.cache.get("branch") or mpcc.cache.setdefault("branch", branch_nlp(mpcc))
-    m = mpcc.ng
-    ubg = base.ubg.copy()
-    on_g = g <= h
-    ubg[m : m + mpcc.npairs][on_g] = 0.0
-    ubg[m + mpcc.npairs :][~on_g] = 0.0
-    nlp = base.with_bounds(ubg=ubg)
+    branches = mpcc.cache.get("branch") or mpcc.cache.setdefault("branch", Branches(mpcc))
+    nlp = branches.nlp(g <= h)
     t0 = time.perf_counter()
     try:
         res = backend.solve(nlp, out.x, mpcc.p_value, options=options)

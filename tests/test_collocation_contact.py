@@ -8,20 +8,15 @@ import pytest
 from problems import build_pushing, load_scenario
 from problems.mpcc import NLP
 from solvers import get
-from study.relaxation import branch_nlp
+from study.relaxation import Branches
 
 
 def sticking_branch(mpcc, side: int) -> NLP:
     """The branch NLP of 'the pusher sticks to ``side`` throughout': gap = slip = 0 there,
     no force on the other sides (pairs chosen by their labels and side order)."""
-    base = branch_nlp(mpcc)
-    m, M = mpcc.ng, mpcc.meta["scenario"].vertices.__len__()
-    ubg = base.ubg.copy()
-    sides = np.arange(mpcc.npairs) % M  # every label's pairs come in side order 0..M-1
-    on_side = sides == side
-    ubg[m : m + mpcc.npairs][~on_side] = 0.0  # G = lambda = 0 off the side
-    ubg[m + mpcc.npairs :][on_side] = 0.0  # H = gap = 0 and slip = 0 on it
-    return base.with_bounds(ubg=ubg)
+    M = len(mpcc.meta["scenario"].vertices)
+    on_side = np.arange(mpcc.npairs) % M == side  # every label's pairs come in side order 0..M-1
+    return Branches(mpcc).nlp(on_g=~on_side)  # G = lambda = 0 off the side, H = gap = slip = 0 on it
 
 
 def tied_midpoint_control(mpcc, nlp: NLP) -> NLP:
