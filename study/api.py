@@ -11,6 +11,8 @@ from typing import Any
 import numpy as np
 
 from problems import MPCC, Scenario, build_pushing, load_scenario
+from problems.pushing.guess import initial_guess
+from problems.pushing.model import SliderModel
 from study.refine import Refinement, euler_start, interval_defects, refined_mesh, refined_problem
 from study.schedules import Schedule, ScheduleRun, polish_from, run, schedule_from
 from study.validate import validate
@@ -87,48 +89,6 @@ def solve(
         return None if time_limit is None else time_limit - (time.perf_counter() - t0)
 
     runs: list[tuple[int, ScheduleRun]] = []
-    if isinstance(problem, MPCC):
-        mpcc = problem
-    else:
-        scenario = load_scenario(problem)
-        mpcc = build_pushing(scenario, transcription=transcription, friction=friction, knots=knots)
-        config |= {"transcription": transcription, "friction": friction, "knots": mpcc.meta["knots"]}
-    t_build = time.perf_counter() - t0  # s building the MPCC; the solves report their own set-up
-    if not isinstance(problem, MPCC) and transcription == "collocation" and x0 is None:
-        # start from the Euler plan of the same task, solved by the same backend (study.refine)
-        coarse = build_pushing(scenario, transcription="euler", friction=friction, knots=knots)
-        first = run(coarse, solver, sch, options=options, time_limit=remaining())
-        runs.append((-1, first))
-        config["start"] = "guess"  # the default guess when the Euler plan is not valid
-        if validate(coarse, first.x, with_fidelity=False)["success"]:
-            guess = euler_start(coarse.unpack(first.x))
-            mpcc = build_pushing(scenario, transcription=transcription, friction=friction, knots=knots, guess=guess)
-            config["start"] = "euler"
-    ref = refinement_from(refinement, mpcc) if with_fidelity else None  # refinement is judged by the replay
-    if ref is not None:
-        config["refinement"] = ref.to_dict()
-
-    def attempt(problem: MPCC, schedules: list[Schedule], start: np.ndarray | None, from_plan: bool = False):
-        """Solve under the first of ``schedules`` whose point is valid (the later ones are
-        fallbacks). ``from_plan``: the start point is a valid plan interpolated onto a finer
-        mesh, so first only the branch it identifies is polished. (The Euler start is not such
-        a plan: its forces act over whole steps, and the branch it gives collocation's
-        midpoints is not feasible.)"""
-
-        def accept(x: np.ndarray) -> bool:
-            return bool(validate(problem, x, with_fidelity=False)["success"])
-
-        if from_plan:
-            res = polish_from(problem, solver, problem.x0, options=options, accept=accept, time_limit=remaining())
-            if res.polished:
-                return res, validate(problem, res.x, with_fidelity=with_fidelity)
-        for schedule in schedules:
-            res = run(problem, solver, schedule, options=options, accept=accept, time_limit=remaining(), x0=start)
-            metrics = validate(problem, res.x, with_fidelity=with_fidelity)
-            left = remaining()
-            if metrics["success"] or (left is not None and left <= 0):
-                break
-        return res, metrics
 
     def from_sigma(sigma0: float) -> Schedule:
         """The schedule for a start close to a plan: begun no looser than sigma0, with the
@@ -136,7 +96,69 @@ def solve(
         sigma is small, while the branch they identify is already right)."""
         return replace(sch, sigma0=max(sch.sigma_min, min(sch.sigma0, sigma0)), polish_each_stage=True)
 
-    res, metrics = attempt(mpcc, [from_sigma(EULER_START_SIGMA0)] if config.get("start") == "euler" else [sch], x0)
+    if isinstance(problem, MPCC):
+        mpcc = problem
+    else:
+        scenario = load_scenario(problem)
+        mpcc = build_pushing(scenario, transcription=transcription, friction=friction, knots=knots)
+        config |= {"transcription": transcription, "friction": friction, "knots": mpcc.meta["knots"]}
+    t_build = time.perf_counter() - t0  # s building the MPCC; the solves report their own set-up
+    # (start name, schedule, start point, share of the time left) of each try, the later ones fallbacks
+    starts: list[tuple[str, Schedule, np.ndarray | None, float]] = [
+        ("given" if x0 is not None else "guess", sch, x0, 1.0)
+    ]
+    if not isinstance(problem, MPCC) and transcription == "collocation" and x0 is None:
+        # start from the Euler plan of the same task, solved by the same backend (study.refine);
+        # the default guess under the full schedule is the fallback, with the time left
+        coarse = build_pushing(scenario, transcription="euler", friction=friction, knots=knots)
+        first = run(coarse, solver, sch, options=options, time_limit=remaining())
+        runs.append((-1, first))
+        if validate(coarse, first.x, with_fidelity=False)["success"]:
+            from_euler = initial_guess(
+                mpcc, SliderModel(mpcc.meta["scenario"]), overrides=euler_start(coarse.unpack(first.x))
+            )
+            starts = [
+                ("euler", from_sigma(EULER_START_SIGMA0), from_euler, EULER_START_SHARE),
+                ("guess", sch, None, 1.0),
+            ]
+    ref = refinement_from(refinement, mpcc) if with_fidelity else None  # refinement is judged by the replay
+    if ref is not None:
+        config["refinement"] = ref.to_dict()
+
+    def attempt(problem: MPCC, tries: list[tuple[str, Schedule, np.ndarray | None, float]], from_plan: bool = False):
+        """Solve under the first of ``tries`` (name, schedule, start point or None for
+        ``problem.x0``, share of the time left) whose point is valid; the later ones are
+        fallbacks; ``metrics["start"]`` names the one that gave the point. ``from_plan``: ``problem.x0`` is a
+        valid plan interpolated onto a finer mesh, so first only the branch it identifies is
+        polished. (The Euler start is not such a plan: its forces act over whole steps, and the
+        branch it gives collocation's midpoints is not feasible.)"""
+
+        def accept(x: np.ndarray) -> bool:
+            return bool(validate(problem, x, with_fidelity=False)["success"])
+
+        if from_plan:
+            res = polish_from(problem, solver, problem.x0, options=options, accept=accept, time_limit=remaining())
+            if res.polished:
+                return res, validate(problem, res.x, with_fidelity=with_fidelity) | {"start": "plan"}
+        for name, schedule, start, share in tries:
+            left = remaining()
+            res = run(
+                problem,
+                solver,
+                schedule,
+                options=options,
+                accept=accept,
+                time_limit=None if left is None else share * left,
+                x0=start,
+            )
+            metrics = validate(problem, res.x, with_fidelity=with_fidelity) | {"start": name}
+            left = remaining()
+            if metrics["success"] or (left is not None and left <= 0):
+                break
+        return res, metrics
+
+    res, metrics = attempt(mpcc, starts)
+    start_used = metrics["start"]
     runs.append((0, res))
     rounds = 0
     warm = from_sigma(REFINE_SIGMA0)
@@ -152,7 +174,7 @@ def solve(
             if len(mesh) > ref.max_knots:
                 break
             finer = refined_problem(mpcc, res.x, mesh)
-            res_f, metrics_f = attempt(finer, [warm, sch], None, from_plan=True)
+            res_f, metrics_f = attempt(finer, [("plan", warm, None, 1.0), ("plan", sch, None, 1.0)], from_plan=True)
             rounds += 1
             runs.append((rounds, res_f))
             if not metrics_f["success"]:
@@ -160,6 +182,7 @@ def solve(
             mpcc, res, metrics = finer, res_f, metrics_f
         metrics["refinement_rounds"] = rounds
         metrics["knots_final"] = mpcc.meta["knots"]
+    metrics["start"] = start_used  # "euler", "guess" or "given": the start of the first solve that counted
     wall = time.perf_counter() - t0
     return RunRecord(
         problem=mpcc.name,
@@ -185,6 +208,7 @@ def solve(
 
 
 EULER_START_SIGMA0 = 1e-4  # sigma0 of a collocation solve that starts from the Euler plan
+EULER_START_SHARE = 0.5  # of the time left that the Euler start may take before the default guess is tried
 REFINE_SIGMA0 = 1e-5  # sigma0 of the re-solves: they start from a complementary plan
 
 

@@ -68,7 +68,7 @@ def test_seed_task_succeeds(transcription, friction, solver):
     X = rec.mpcc.unpack(rec.x)["X"]
     assert np.all(np.abs(X[-1, :3] - [0.1, 0.1, 0.0]) <= [1e-3 + 1e-6, 1e-3 + 1e-6, 1e-2 + 1e-6])
     if transcription == "collocation":  # the Euler start and the refinement give a faithful plan
-        assert rec.config["start"] == "euler"
+        assert rec.metrics["start"] == "euler"
         assert rec.faithful, (rec.metrics["drift_pos"], rec.metrics["drift_theta"])
         assert rec.metrics["drift_pos"] <= 1e-3 and rec.metrics["drift_theta"] <= np.radians(0.5)
         assert rec.metrics["knots_final"] == rec.mpcc.meta["knots"] >= 10
