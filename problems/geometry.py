@@ -63,8 +63,14 @@ def side_frames(vertices: ArrayLike) -> tuple[Array, Array, Array]:
 
 
 def is_strictly_convex_ccw(vertices: ArrayLike, tol: float = 1e-12) -> bool:
-    """True when every turn is a strict left turn and the boundary winds exactly once."""
+    """True when every turn is a strict left turn and the boundary winds exactly once.
+
+    ``tol`` is relative: turns are measured on the polygon scaled to unit size, so a 0.2 um
+    square and a 2 m one are judged alike."""
     v = np.asarray(vertices, dtype=float)
+    size = float(np.abs(v).max())
+    if size > 0:
+        v = v / size
     e = np.roll(v, -1, axis=0) - v
     turns = cross2(e, np.roll(e, -1, axis=0))
     if np.any(turns <= tol):

@@ -16,6 +16,7 @@ Every error is a :class:`ScenarioError` naming the offending field and the fix.
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -48,6 +49,14 @@ _SCHEMA: dict[str, dict[str, bool] | None] = {
 
 MAX_KNOTS = 400  # intervals: an MPCC of this size already takes minutes per solve on one core
 MAX_POINTS = 64  # vertices or support points: each adds rows at every knot
+# physically sensible ranges (a value outside is a typo or a unit error, and only makes the solver wander)
+MASS_RANGE = (1e-3, 1e3)  # kg
+FRICTION_RANGE = (0.0, 3.0)  # Coulomb coefficients
+U_MAX_RANGE = (1e-3, 1e3)  # m/s^2
+HORIZON_RANGE = (1e-2, 600.0)  # s
+MAX_TURN = 2 * math.pi  # rad, |goal angle - start angle|
+CENTROID_TOL = 1e-4  # relative to the polygon's size: hand-typed coordinates are a few um off (centroid, support points, centre of pressure)
+NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")  # a file-name-safe name (it names output folders)
 
 
 class ScenarioError(ValueError):
@@ -132,27 +141,47 @@ def shipped_names() -> list[str]:
 
 
 def load(spec: str | Path | Scenario) -> Scenario:
-    """Load a scenario by shipped name or TOML path (a Scenario is returned unchanged)."""
+    """Load a scenario by shipped name or TOML path (a Scenario is returned unchanged).
+
+    A bare name (no ``/``, no ``.toml``) is always a shipped scenario, so a file or folder of
+    that name in the working directory cannot replace it; give ``./NAME`` for such a file."""
     if isinstance(spec, Scenario):
         return spec
-    path = Path(spec)
-    if path.suffix != ".toml" and not path.exists():
-        path = SCENARIO_DIR / f"{spec}.toml"
-        if not path.exists():
+    text = str(spec)
+    if isinstance(spec, str) and "/" not in text and "\\" not in text and not text.endswith(".toml"):
+        path = SCENARIO_DIR / f"{text}.toml"
+        if not path.is_file():
             raise ScenarioError(
-                f"scenario {str(spec)!r}: no such shipped scenario or file; shipped: {', '.join(shipped_names())}"
+                f"scenario {text!r}: no such shipped scenario; shipped: {', '.join(shipped_names())} "
+                "(a file is given by its path, e.g. ./my_task.toml)"
             )
+    else:
+        path = Path(spec)
+    if path.is_dir():
+        raise ScenarioError(f"scenario {str(path)!r} is a directory; give a TOML file or a shipped name")
     try:
-        raw = tomllib.loads(path.read_text())
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ScenarioError(f"scenario file {str(path)!r} does not exist") from None
+    except UnicodeDecodeError:
+        raise ScenarioError(f"scenario file {str(path)!r} is not a UTF-8 text (TOML) file") from None
+    except OSError as exc:
+        raise ScenarioError(f"scenario file {str(path)!r} cannot be read: {exc.strerror}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
     return validate(raw, source=str(path))
 
 
 # ----------------------------------------------------------------------------- validation
-def _num(raw: Any, where: str, *, positive: bool = False, nonneg: bool = False) -> float:
+def _num(
+    raw: Any,
+    where: str,
+    *,
+    positive: bool = False,
+    nonneg: bool = False,
+    within: tuple[float, float] | None = None,
+    unit: str = "",
+) -> float:
     if isinstance(raw, bool) or not isinstance(raw, int | float):
         raise ScenarioError(f"{where}: expected a number, got {raw!r}")
     x = float(raw)
@@ -162,6 +191,12 @@ def _num(raw: Any, where: str, *, positive: bool = False, nonneg: bool = False) 
         raise ScenarioError(f"{where}: must be > 0, got {raw!r}")
     if nonneg and x < 0:
         raise ScenarioError(f"{where}: must be >= 0, got {raw!r}")
+    if within is not None and not within[0] <= x <= within[1]:
+        raise ScenarioError(
+            f"{where}: {raw!r} {unit} is outside the physically sensible range [{within[0]:g}, {within[1]:g}] {unit}".replace(
+                "  ", " "
+            )
+        )
     return x
 
 
@@ -200,8 +235,10 @@ def validate(raw: dict[str, Any], source: str = "") -> Scenario:
             if required and k not in raw[key]:
                 raise ScenarioError(f"missing {key}.{k}")
     name = raw.get("name", Path(source).stem if source else "")
-    if not isinstance(name, str) or not name:
-        raise ScenarioError("name: expected a non-empty string")
+    if not isinstance(name, str) or not NAME_PATTERN.fullmatch(name):
+        raise ScenarioError(
+            f"name: {name!r} is not a plain name; use letters, digits, '_', '-' and '.' (it names output folders)"
+        )
 
     s = raw["slider"]
     vertices = _points(s["vertices"], "slider.vertices", 3)
@@ -218,14 +255,16 @@ def validate(raw: dict[str, Any], source: str = "") -> Scenario:
     if geo.point_polygon_signed_distance([0.0, 0.0], v) >= 0:
         raise ScenarioError("slider.vertices: the centre of mass (body origin) must lie strictly inside the polygon")
     com = geo.centroid(v)
-    mass = _num(s["mass"], "slider.mass", positive=True)
+    mass = _num(s["mass"], "slider.mass", within=MASS_RANGE, unit="kg")
     if "inertia" in s:
         inertia = _num(s["inertia"], "slider.inertia", positive=True)
     else:
-        if np.linalg.norm(com) > 1e-9 * max(1.0, float(np.abs(v).max())):
+        size = float(np.abs(v).max())
+        if np.linalg.norm(com) > CENTROID_TOL * size:
             raise ScenarioError(
-                f"slider.vertices: the uniform polygon's centroid is {com.tolist()}, not the origin; "
-                "shift the vertices so the centre of mass is at (0, 0) or give slider.inertia"
+                f"slider.vertices: the uniform polygon's centroid is {com.tolist()} m, more than "
+                f"{CENTROID_TOL:g} of the polygon's size ({CENTROID_TOL * size:.2g} m) from the origin; "
+                "shift the vertices so the centre of mass is at (0, 0), or give slider.inertia"
             )
         inertia = geo.polar_inertia(v, mass)
     if "support_points" in s:
@@ -233,7 +272,7 @@ def validate(raw: dict[str, Any], source: str = "") -> Scenario:
         if len(support) > MAX_POINTS:
             raise ScenarioError(f"slider.support_points: at most {MAX_POINTS} points, got {len(support)}")
         r = np.array(support)
-        if np.any(geo.point_polygon_signed_distance(r, v) > 1e-12):
+        if np.any(geo.point_polygon_signed_distance(r, v) > CENTROID_TOL * float(np.abs(v).max())):
             raise ScenarioError("slider.support_points: every support point must lie inside the polygon")
     else:
         support = vertices
@@ -246,7 +285,7 @@ def validate(raw: dict[str, Any], source: str = "") -> Scenario:
                 f"slider.support_loads: must sum to m*g = {mass * geo.GRAVITY:.6g} N, got {f.sum():.6g} N"
             )
         cop = (f[:, None] * r).sum(0) / f.sum()
-        if np.linalg.norm(cop) > 1e-6 * max(1.0, float(np.abs(v).max())):
+        if np.linalg.norm(cop) > CENTROID_TOL * float(np.abs(v).max()):
             raise ScenarioError(
                 f"slider.support_loads: centre of pressure {cop.tolist()} is not at the centre of mass; "
                 "the slider would not be in static equilibrium"
@@ -258,11 +297,11 @@ def validate(raw: dict[str, Any], source: str = "") -> Scenario:
             raise ScenarioError(f"slider.support_points: {exc}") from None
 
     fr = raw["friction"]
-    mu_t = _num(fr["table"], "friction.table", nonneg=True)
-    mu_p = _num(fr["pusher"], "friction.pusher", nonneg=True)
+    mu_t = _num(fr["table"], "friction.table", within=FRICTION_RANGE)
+    mu_p = _num(fr["pusher"], "friction.pusher", within=FRICTION_RANGE)
     p = raw["pusher"]
     pusher_start = _vec(p["start"], "pusher.start", 2)
-    u_max = _num(p["u_max"], "pusher.u_max", positive=True)
+    u_max = _num(p["u_max"], "pusher.u_max", within=U_MAX_RANGE, unit="m/s^2")
     t = raw["task"]
     start = _vec(t["start"], "task.start", 3)
     goal = _vec(t["goal"], "task.goal", 3)
@@ -270,7 +309,7 @@ def validate(raw: dict[str, Any], source: str = "") -> Scenario:
     rest = t.get("rest_at_goal", True)
     if not isinstance(rest, bool):
         raise ScenarioError(f"task.rest_at_goal: expected true or false, got {rest!r}")
-    horizon = _num(t["horizon"], "task.horizon", positive=True)
+    horizon = _num(t["horizon"], "task.horizon", within=HORIZON_RANGE, unit="s")
     knots = t["knots"]
     if isinstance(knots, bool) or not isinstance(knots, int):
         raise ScenarioError(f"task.knots: expected an integer, got {knots!r}")
@@ -284,6 +323,7 @@ def validate(raw: dict[str, Any], source: str = "") -> Scenario:
     rel = geo.rot(start[2]).T @ (sp - np.array(start[:2]))
     if geo.point_polygon_signed_distance(rel, v) < 0:
         raise ScenarioError("pusher.start: the pusher starts inside the slider; move it outside the polygon")
+    _reachable(vertices, pusher_start, start, goal, u_max, horizon, mu_t)
     desc = raw.get("description", "")
     if not isinstance(desc, str):
         raise ScenarioError("description: expected a string")
@@ -309,6 +349,34 @@ def validate(raw: dict[str, Any], source: str = "") -> Scenario:
         R=rr,  # type: ignore[arg-type]
         source=source,
     )
+
+
+def _reachable(vertices, pusher_start, start, goal, u_max: float, horizon: float, mu_t: float) -> None:
+    """Refuse a goal that no push within the horizon can reach.
+
+    Turn: at most ``MAX_TURN``. Travel: the pusher, starting at rest with at most ``u_max``
+    per axis, covers at most ``sqrt(2) u_max T^2 / 2`` and reaches at most the speed
+    ``sqrt(2) u_max T``; the slider's centre moves at most that far plus the pusher's start
+    offset and the slider's diameter, plus the distance it coasts from that speed against the
+    table's friction, ``v^2 / (2 mu_t g)``.
+    """
+    turn = abs(goal[2] - start[2])
+    if turn > MAX_TURN:
+        raise ScenarioError(
+            f"task.goal: a turn of {turn:g} rad; at most {MAX_TURN:.4g} rad (one full turn) is supported"
+        )
+    radius = float(np.max(np.linalg.norm(np.asarray(vertices), axis=1)))
+    offset = float(np.hypot(pusher_start[0] - start[0], pusher_start[1] - start[1]))
+    v_max = math.sqrt(2) * u_max * horizon
+    coast = v_max**2 / (2 * mu_t * geo.GRAVITY) if mu_t > 0 else math.inf
+    reach = v_max * horizon / 2 + offset + 2 * radius + coast
+    travel = float(np.hypot(goal[0] - start[0], goal[1] - start[1]))
+    if travel > reach:
+        raise ScenarioError(
+            f"task.goal: {travel:g} m from the start, but within the horizon of {horizon:g} s at u_max = "
+            f"{u_max:g} m/s^2 the slider can move at most {reach:.3g} m; bring the goal closer or "
+            "lengthen task.horizon"
+        )
 
 
 __all__ = ["Scenario", "ScenarioError", "load", "validate", "shipped_names"]

@@ -16,30 +16,42 @@ MISSING: dict[str, str] = {}
 try:
     from solvers import ipopt as _ipopt
 
-    REGISTRY["ipopt"] = BackendInfo("ipopt", _ipopt.solve, "Ipopt interior point via CasADi nlpsol", True)
+    REGISTRY["ipopt"] = BackendInfo(
+        "ipopt", _ipopt.solve, "Ipopt interior point via CasADi nlpsol", True, _ipopt.check_options
+    )
 except ImportError as exc:  # pragma: no cover - casadi is a hard dependency
     MISSING["ipopt"] = str(exc)
 
 try:
     from solvers import slsqp as _slsqp
 
-    REGISTRY["slsqp"] = BackendInfo("slsqp", _slsqp.solve, "scipy SLSQP (the fmincon analogue)", False)
+    REGISTRY["slsqp"] = BackendInfo(
+        "slsqp", _slsqp.solve, "scipy SLSQP (the fmincon analogue)", False, _slsqp.check_options
+    )
 except ImportError as exc:  # pragma: no cover - scipy is a hard dependency
     MISSING["slsqp"] = str(exc)
 
 try:
     from solvers import sqp as _sqp
 
-    REGISTRY["sqp"] = BackendInfo("sqp", _sqp.solve, "hand-written sparse SQP, OSQP subproblems, l1 merit", True)
+    REGISTRY["sqp"] = BackendInfo(
+        "sqp", _sqp.solve, "hand-written sparse SQP, OSQP subproblems, l1 merit", True, _sqp.check_options
+    )
 except ImportError as exc:  # pragma: no cover - osqp is a hard dependency
     MISSING["sqp"] = str(exc)
 
 try:
     from solvers import casadi_sqp as _casadi_sqp
 
-    REGISTRY["casadi-sqp"] = BackendInfo("casadi-sqp", _casadi_sqp.solve_osqp, "CasADi sqpmethod + OSQP", True)
+    REGISTRY["casadi-sqp"] = BackendInfo(
+        "casadi-sqp", _casadi_sqp.solve_osqp, "CasADi sqpmethod + OSQP", True, _casadi_sqp.check_options
+    )
     REGISTRY["casadi-sqp-qrqp"] = BackendInfo(
-        "casadi-sqp-qrqp", _casadi_sqp.solve_qrqp, "CasADi sqpmethod + qrqp (active set)", True
+        "casadi-sqp-qrqp",
+        _casadi_sqp.solve_qrqp,
+        "CasADi sqpmethod + qrqp (active set)",
+        True,
+        _casadi_sqp.check_options,
     )
 except ImportError as exc:  # pragma: no cover
     MISSING["casadi-sqp"] = MISSING["casadi-sqp-qrqp"] = str(exc)
@@ -48,7 +60,9 @@ except ImportError as exc:  # pragma: no cover
 if importlib.util.find_spec("pydrake") is not None:
     from solvers import snopt as _snopt
 
-    REGISTRY["snopt"] = BackendInfo("snopt", _snopt.solve, "SNOPT through Drake (pydrake.solvers)", False)
+    REGISTRY["snopt"] = BackendInfo(
+        "snopt", _snopt.solve, "SNOPT through Drake (pydrake.solvers)", False, _snopt.check_options
+    )
 else:
     MISSING["snopt"] = "Drake (pydrake) is not installed; install the extra: pip install -e '.[snopt]'"
 

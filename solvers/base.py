@@ -54,12 +54,28 @@ class Backend(Protocol):
     ) -> SolverResult: ...
 
 
+def check_keys(options: Mapping[str, Any], allowed: set[str] | frozenset[str], backend: str) -> None:
+    """Raise ``ValueError`` naming the first key of ``options`` that ``backend`` does not know."""
+    for key in options:
+        if key not in allowed:
+            raise ValueError(f"options.{key}: not an option of {backend}; its options are {', '.join(sorted(allowed))}")
+
+
+def _any_options(options: Mapping[str, Any]) -> None:
+    """For backends that declare no option set."""
+
+
+# options every adapter accepts: ``max_wall_time`` (s, set by schedules) and ``warm_start_duals``
+COMMON_OPTIONS = frozenset({"max_wall_time", "warm_start_duals"})
+
+
 @dataclass(frozen=True)
 class BackendInfo:
     name: str
     solve: Callable[..., SolverResult]
     description: str
     warm_duals: bool  # accepts multipliers as a warm start
+    check_options: Callable[[Mapping[str, Any]], None] = _any_options  # raises ValueError naming a bad key
 
 
 def failed(message: str, x0: np.ndarray, status: str = "error", raw: str = "exception") -> SolverResult:

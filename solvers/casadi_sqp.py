@@ -19,7 +19,7 @@ import casadi as ca
 import numpy as np
 
 from problems.mpcc import NLP
-from solvers.base import SolverResult
+from solvers.base import COMMON_OPTIONS, SolverResult, check_keys
 
 DEFAULTS: dict[str, Any] = {
     "max_iter": 1000,
@@ -40,6 +40,12 @@ _STATUS = {
     "Search_Direction_Becomes_Too_Small": "error",
     "User_Requested_Stop": "timeout",
 }
+
+
+def check_options(options: Mapping[str, Any]) -> None:
+    """The keys of ``DEFAULTS``, ``qpsol_options``, or any sqpmethod option (``ca.nlpsol_options``)."""
+    allowed = COMMON_OPTIONS | set(DEFAULTS) | {"qpsol_options"} | set(ca.nlpsol_options("sqpmethod"))
+    check_keys(options, allowed, "casadi-sqp")
 
 
 class _Deadline(ca.Callback):

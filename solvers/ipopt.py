@@ -17,7 +17,7 @@ import casadi as ca
 import numpy as np
 
 from problems.mpcc import NLP
-from solvers.base import SolverResult
+from solvers.base import COMMON_OPTIONS, SolverResult
 
 DEFAULTS: dict[str, Any] = {
     "max_iter": 3000,
@@ -64,6 +64,22 @@ def _solver(nlp: NLP, opts: dict[str, Any], warm: bool) -> tuple[ca.Function, fl
     )
     nlp.cache[key] = solver
     return solver, time.perf_counter() - t0
+
+
+def check_options(options: Mapping[str, Any]) -> None:
+    """Ipopt itself judges the options: an unknown name or a wrong value type is a ``ValueError``."""
+    ipopt = {k: v for k, v in dict(options).items() if k not in COMMON_OPTIONS} | {"print_level": 0, "sb": "yes"}
+    x = ca.SX.sym("x")
+    try:
+        ca.nlpsol("ipopt_check", "ipopt", {"x": x, "f": x**2}, {"ipopt": ipopt, "print_time": False})
+    except RuntimeError as exc:
+        text = str(exc).splitlines()[-1] if str(exc) else ""
+        m = re.search(r"No such IPOPT option: (\S+)", text)
+        if m:
+            raise ValueError(
+                f"options.{m.group(1)}: not an Ipopt option (https://coin-or.github.io/Ipopt/OPTIONS.html)"
+            ) from None
+        raise ValueError(f"options: Ipopt refuses them: {text.split(': ', 1)[-1]}") from None
 
 
 def solve(

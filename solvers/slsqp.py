@@ -20,7 +20,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from problems.mpcc import NLP
-from solvers.base import SolverResult
+from solvers.base import COMMON_OPTIONS, SolverResult, check_keys
 
 DEFAULTS: dict[str, Any] = {
     "max_iter": 500,
@@ -62,6 +62,10 @@ def constraint_rows(lbg: np.ndarray, ubg: np.ndarray) -> tuple[np.ndarray, np.nd
     sign = np.r_[np.ones(lo.size), -np.ones(hi.size)]
     bound = np.r_[lbg[lo], ubg[hi]]
     return eq, rows, sign, bound
+
+
+def check_options(options: Mapping[str, Any]) -> None:
+    check_keys(options, COMMON_OPTIONS | set(DEFAULTS), "slsqp")
 
 
 def solve(

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from problems.mpcc import NLP
-from solvers.base import SolverResult
+from solvers.base import COMMON_OPTIONS, SolverResult, check_keys
 
 DEFAULTS: dict[str, Any] = {
     "major_feasibility": 1e-8,
@@ -63,6 +63,12 @@ def status_of(info: int) -> str:
     if info == 34:
         return "timeout"
     return "error"  # 41-44 numerical difficulties, 5x-6x user functions, 7x-9x stops and input errors
+
+
+def check_options(options: Mapping[str, Any]) -> None:
+    """The keys of ``DEFAULTS``, or SNOPT's own option names as its manual spells them
+    (they contain spaces, e.g. ``"Major print level"``)."""
+    check_keys({k: v for k, v in options.items() if " " not in k}, COMMON_OPTIONS | set(DEFAULTS), "snopt")
 
 
 def solve(

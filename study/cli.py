@@ -44,7 +44,10 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--friction", default="seed", choices=FRICTIONS)
     s.add_argument("--knots", type=int, default=None, help="override task.knots (N >= 2)")
     s.add_argument(
-        "--time-limit", type=float, default=SOLVE_TIME_LIMIT, help=f"s for the whole solve (default {SOLVE_TIME_LIMIT:g})"
+        "--time-limit",
+        type=float,
+        default=SOLVE_TIME_LIMIT,
+        help=f"s for the whole solve (default {SOLVE_TIME_LIMIT:g})",
     )
     s.add_argument("--no-refine", action="store_true", help="collocation: keep the given mesh (no mesh refinement)")
     s.add_argument(
@@ -84,7 +87,7 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     from problems.scenario import MAX_KNOTS
     from solvers import get
     from study.api import solve
-    from study.outputs import write_outputs
+    from study.outputs import check_output_folder, write_outputs
     from study.schedules import schedule_from
 
     try:
@@ -97,8 +100,12 @@ def _cmd_solve(args: argparse.Namespace) -> int:
         schedule = schedule_from(_schedule_arg(args.schedule))
         if not (args.time_limit > 0 and args.time_limit < float("inf")):
             raise UsageError(f"--time-limit: must be a positive number of seconds, got {args.time_limit}")
-    except (ScenarioError, KeyError, ValueError) as exc:
-        raise UsageError(str(exc).strip("'\"")) from None
+        out = args.out or Path("out") / f"{scenario.name}_{args.transcription}_{args.friction}_N{scenario.knots}"
+        check_output_folder(out)
+    except KeyError as exc:  # str() of a KeyError quotes its message
+        raise UsageError(str(exc.args[0]) if exc.args else "unknown key") from None
+    except (ScenarioError, ValueError) as exc:
+        raise UsageError(str(exc)) from None
     rec = solve(
         scenario,
         solver=args.solver,
@@ -108,7 +115,6 @@ def _cmd_solve(args: argparse.Namespace) -> int:
         time_limit=args.time_limit,
         refinement=False if args.no_refine else None,
     )
-    out = args.out or Path("out") / f"{scenario.name}_{args.transcription}_{args.friction}_N{scenario.knots}"
     write_outputs(rec, out, figure=not args.no_figure)
     print(rec.summary())
     print(f"wrote {out}/")
@@ -124,18 +130,26 @@ def _cmd_study(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers: must be >= 1, got {args.workers}")
-    from study.runner import run_study
+    from study.outputs import check_output_folder
+    from study.runner import DaskUnreachable, run_study
 
     out = args.out or Path("results") / cfg.name
-    counts = run_study(
-        cfg,
-        out,
-        workers=args.workers,
-        dask=args.dask,
-        rerun_failed=args.rerun_failed,
-        rerun_timeouts=args.rerun_timeouts,
-        quiet=args.quiet,
-    )
+    try:
+        check_output_folder(out, replace=False)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    try:
+        counts = run_study(
+            cfg,
+            out,
+            workers=args.workers,
+            dask=args.dask,
+            rerun_failed=args.rerun_failed,
+            rerun_timeouts=args.rerun_timeouts,
+            quiet=args.quiet,
+        )
+    except DaskUnreachable as exc:
+        raise UsageError(str(exc)) from None
     print(
         f"{cfg.name}: {counts['cells']} cells, ran {counts['ran']}: {counts['succeeded']} valid, "
         f"{counts['failed']} failed, {counts['skipped']} skipped"
@@ -165,7 +179,10 @@ def main(argv: list[str] | None = None) -> int:
 
             if not (args.results / "runs").is_dir():
                 raise UsageError(f"RESULTS_DIR: {args.results} has no runs/ folder (run `pushstudy study` first)")
-            print(f"wrote {write_report(args.results)}")
+            try:
+                print(f"wrote {write_report(args.results)}")
+            except FileNotFoundError as exc:  # no readable record
+                raise UsageError(str(exc)) from None
             return 0
     except UsageError as exc:
         print(f"pushstudy: error: {exc}", file=sys.stderr)

@@ -58,6 +58,7 @@ GRID_KEYS = {
 SOLVER_KEYS = {"name", "options", "time_limit"}
 RANDOM_KEYS = {"count", "seed", "low", "high"}
 DEFAULT_TIME_LIMIT = 60.0
+MAX_RANDOM_GOALS = 1000  # per scenario and grid
 
 
 class StudyConfigError(ValueError):
@@ -69,7 +70,7 @@ class RunSpec:
     """One cell of a study: everything that determines a run."""
 
     grid: str
-    scenario: str  # display name (shipped name, file stem, or name~rK for a random goal)
+    scenario: str  # display name (shipped name, file stem, or name_rK for a random goal)
     scenario_data: dict[str, Any]  # the fully resolved scenario (Scenario.to_dict())
     transcription: str
     friction: str
@@ -117,6 +118,11 @@ def _err(where: str, msg: str) -> StudyConfigError:
     return StudyConfigError(f"{where}: {msg}")
 
 
+def _option_err(where: str, exc: ValueError) -> StudyConfigError:
+    """``options.KEY: ...`` from a backend's option check, placed under ``where``."""
+    return StudyConfigError(f"{where}.{exc}")
+
+
 def _list(value: Any, where: str, kind: type | tuple[type, ...]) -> list:
     if not isinstance(value, list) or not value:
         raise _err(where, "must be a non-empty list")
@@ -140,8 +146,14 @@ def load_config(path: str | Path) -> StudyConfig:
     if not p.exists():
         shipped = ", ".join(sorted(q.stem for q in CONFIG_DIR.glob("*.toml")))
         raise StudyConfigError(f"study config {str(path)!r} not found (shipped: {shipped})")
+    if p.is_dir():
+        raise StudyConfigError(f"study config {str(p)!r} is a directory; give a study TOML file")
     try:
-        raw = tomllib.loads(p.read_text())
+        raw = tomllib.loads(p.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        raise StudyConfigError(f"study config {str(p)!r} is not a UTF-8 text (TOML) file") from None
+    except OSError as exc:
+        raise StudyConfigError(f"study config {str(p)!r} cannot be read: {exc.strerror}") from None
     except tomllib.TOMLDecodeError as exc:
         raise StudyConfigError(f"{p}: not valid TOML: {exc}") from None
     return parse_config(raw, source=str(p))
@@ -163,7 +175,10 @@ def parse_config(raw: dict[str, Any], source: str = "") -> StudyConfig:
         raise _err("grid", "needs at least one [[grid]] table")
     for i, g in enumerate(grids):
         _check_grid(g, f"grid[{i}]")
-    return StudyConfig(name, str(raw.get("description", "")), reps, limit, grids, source)
+    description = raw.get("description", "")
+    if not isinstance(description, str):
+        raise _err("description", f"must be a string, got {type(description).__name__}")
+    return StudyConfig(name, description, reps, limit, grids, source)
 
 
 def _check_grid(g: dict[str, Any], where: str) -> None:
@@ -198,6 +213,11 @@ def _check_grid(g: dict[str, Any], where: str) -> None:
                 raise _err(f"{w}.name", "is required (a backend name)")
             if "options" in s and not isinstance(s["options"], dict):
                 raise _err(f"{w}.options", "must be a table")
+            if s["name"] in REGISTRY:
+                try:
+                    REGISTRY[s["name"]].check_options(s.get("options", {}))
+                except ValueError as exc:
+                    raise _option_err(w, exc) from None
             if "time_limit" in s:
                 _positive(s["time_limit"], f"{w}.time_limit")
             s = s["name"]
@@ -218,25 +238,43 @@ def _check_grid(g: dict[str, Any], where: str) -> None:
         bad = set(r) - RANDOM_KEYS
         if bad:
             raise _err(f"{w}.{sorted(bad)[0]}", f"unknown key; random_goals has {sorted(RANDOM_KEYS)}")
-        if not isinstance(r.get("count"), int) or r["count"] < 1:
-            raise _err(f"{w}.count", "must be an integer >= 1")
+        count = r.get("count")
+        if isinstance(count, bool) or not isinstance(count, int) or not 1 <= count <= MAX_RANDOM_GOALS:
+            raise _err(f"{w}.count", f"must be an integer between 1 and {MAX_RANDOM_GOALS}, got {count!r}")
+        seed = r.get("seed", 0)
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise _err(f"{w}.seed", f"must be an integer >= 0, got {seed!r}")
         for k in ("low", "high"):
             v = r.get(k)
-            if not (isinstance(v, list) and len(v) == 3 and all(isinstance(a, int | float) for a in v)):
-                raise _err(f"{w}.{k}", "must be a list of 3 numbers [x, y, theta]")
+            if not (
+                isinstance(v, list)
+                and len(v) == 3
+                and all(isinstance(a, int | float) and not isinstance(a, bool) and math.isfinite(a) for a in v)
+            ):
+                raise _err(f"{w}.{k}", f"must be a list of 3 finite numbers [x, y, theta], got {v!r}")
         if any(lo > hi for lo, hi in zip(r["low"], r["high"])):
             raise _err(f"{w}.low", "must not exceed high")
     _check_scenarios(g, where)
 
 
 def _check_scenarios(g: dict[str, Any], where: str) -> None:
+    """Every scenario loads, and every corner of a random-goal box is a goal it accepts."""
+    import itertools
+
     from problems import ScenarioError, load_scenario
 
     for i, s in enumerate(g["scenarios"]):
         try:
-            load_scenario(s)
+            sc = load_scenario(s)
         except (ScenarioError, FileNotFoundError, ValueError, KeyError) as exc:
-            raise _err(f"{where}.scenarios[{i}]", str(exc).strip("'\"")) from None
+            raise _err(f"{where}.scenarios[{i}]", str(exc.args[0]) if isinstance(exc, KeyError) else str(exc)) from None
+        if "random_goals" in g:
+            r = g["random_goals"]
+            for corner in itertools.product(*zip(r["low"], r["high"], strict=True)):
+                try:
+                    sc.with_(goal=tuple(float(v) for v in corner))
+                except ScenarioError as exc:
+                    raise _err(f"{where}.random_goals", f"the goal {list(corner)} for {sc.name}: {exc}") from None
 
 
 def code_version() -> str:

@@ -121,6 +121,45 @@ def write_outputs(rec: RunRecord, out: Path, figure: bool = True) -> list[Path]:
             png = out / "trajectory.png"
             files[png] = plot_plan(rec.mpcc, rec.x, title=rec.summary().split(" time=")[0])
             paths.append(png)
-    for p, data in files.items():  # everything is computed before the first file is written
-        atomic_write(p, data)
+    # everything is computed before the first file is written; the folder is written beside
+    # ``out`` and renamed into place, so no file of an earlier run in ``out`` survives
+    check_output_folder(out, "out")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    for p, data in files.items():
+        (tmp / p.name).write_bytes(data)
+    old = None
+    if out.exists():
+        old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old.", dir=out.parent))
+        os.replace(out, old / out.name)
+    os.replace(tmp, out)
+    if old is not None:
+        import shutil
+
+        shutil.rmtree(old, ignore_errors=True)
     return paths
+
+
+OUTPUT_FILES = ("result.json", "trajectory.csv", "trajectory.png")
+
+
+def check_output_folder(out: Path, what: str = "--out", replace: bool = True) -> None:
+    """Raise ``ValueError`` naming ``what`` unless ``out`` can be created (or, with ``replace``,
+    replaced: an existing folder may hold nothing but a solve's own files)."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{what}: {out} exists and is not a folder; choose another path")
+    if replace and out.is_dir():
+        other = sorted(p.name for p in out.iterdir() if p.name not in OUTPUT_FILES)
+        if other:
+            raise ValueError(
+                f"{what}: {out} holds other files ({', '.join(other[:3])}{', ...' if len(other) > 3 else ''}); "
+                "give a new folder or one written by an earlier solve"
+            )
+    parent = out if out.exists() else out.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ValueError(f"{what}: {out} lies under {parent}, which is a file; choose another path")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ValueError(f"{what}: {parent} is not writable; choose another path")

@@ -10,6 +10,7 @@ findings computed from the tables.
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -41,8 +42,20 @@ METRICS = """\
 
 
 def _keys(out: Path) -> list[str] | None:
+    """The study's run keys from study.json; None (every record in runs/) when it is missing
+    or unreadable."""
     p = out / "study.json"
-    return json.loads(p.read_text())["keys"] if p.exists() else None
+    try:
+        keys = json.loads(p.read_text(encoding="utf-8"))["keys"]
+        return [str(k) for k in keys]
+    except FileNotFoundError:
+        return None
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        print(
+            f"pushstudy: warning: {p} is unreadable ({type(exc).__name__}); reporting every record in runs/",
+            file=sys.stderr,
+        )
+        return None
 
 
 def load_records(out: Path) -> list[dict[str, Any]]:
@@ -105,7 +118,11 @@ def write_report(out: Path, with_animation: bool = True) -> Path:
     records = load_records(out)
     if not records:
         raise FileNotFoundError(f"{out}/runs: no run records (run `pushstudy study` first)")
-    study = json.loads((out / "study.json").read_text()) if (out / "study.json").exists() else {"config": {}}
+    try:
+        study = json.loads((out / "study.json").read_text(encoding="utf-8"))
+        study["config"]  # noqa: B018 - a study.json without its config is unreadable too
+    except (OSError, ValueError, KeyError, TypeError):
+        study = {"config": {}}
     df = tables.runs_table(records)
     stages = tables.stages_table(records)
     iters = tables.iterations_table(records)

@@ -198,11 +198,23 @@ class Store:
         atomic_write(self.path(rec["key"]), json.dumps(jsonable(rec)).encode())
 
     def records(self, keys: list[str] | None = None) -> list[dict[str, Any]]:
+        """The readable records; one that cannot be read (e.g. edited by hand) is skipped with
+        a warning naming its file, and listed in ``self.unreadable``."""
         paths = [self.path(k) for k in keys] if keys is not None else sorted(self.runs.glob("*.json"))
         out = []
+        self.unreadable: list[str] = []
         for p in paths:
-            if p.exists():
-                out.append(json.loads(p.read_text()))
+            if not p.exists():
+                continue
+            try:
+                rec = json.loads(p.read_text(encoding="utf-8"))
+                if not isinstance(rec, dict) or "key" not in rec:
+                    raise ValueError("not a run record")
+            except (OSError, ValueError) as exc:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
+                print(f"pushstudy: warning: skipped {p}: {str(exc)[:120]}", file=sys.stderr)
+                self.unreadable.append(str(p))
+                continue
+            out.append(rec)
         return out
 
 
@@ -284,17 +296,37 @@ def _run_local(specs: list[dict[str, Any]], workers: int, store: Store, progress
         tmpdir.rmdir()
 
 
-def _run_dask(specs: list[dict[str, Any]], address: str, workers: int, store: Store, progress: Progress) -> None:
-    import dask
-    from distributed import Client, LocalCluster, as_completed
+DASK_CONNECT_TIMEOUT = 5.0  # s to reach a Dask scheduler
 
-    cluster = None
+
+class DaskUnreachable(RuntimeError):
+    """The Dask scheduler at the given address did not answer."""
+
+
+def _dask_client(address: str, workers: int):
+    """(client, cluster or None); a scheduler that does not answer within
+    ``DASK_CONNECT_TIMEOUT`` is a :class:`DaskUnreachable` naming the address."""
+    import dask
+    from distributed import Client, LocalCluster
+
     with dask.config.set({"distributed.worker.daemon": False, "distributed.logging.distributed": "error"}):
         if address == "local":
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
-            client = Client(cluster)
-        else:
-            client = Client(address)
+            return Client(cluster), cluster
+        try:
+            return Client(address, timeout=DASK_CONNECT_TIMEOUT), None
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise DaskUnreachable(
+                f"--dask: no Dask scheduler answered at {address!r} within {DASK_CONNECT_TIMEOUT:g} s "
+                f"({type(exc).__name__}); start one (dask scheduler) or use --dask local"
+            ) from None
+
+
+def _run_dask(specs: list[dict[str, Any]], client, cluster, store: Store, progress: Progress) -> None:
+    import dask
+    from distributed import as_completed
+
+    with dask.config.set({"distributed.worker.daemon": False, "distributed.logging.distributed": "error"}):
         try:
             futures = [client.submit(run_isolated, s, key=f"run-{s['key']}", pure=False) for s in specs]
             for fut in as_completed(futures):
@@ -323,20 +355,23 @@ def run_study(
 ) -> dict[str, Any]:
     """Run what is not done yet; returns counts. The tables and report are built by ``study.report``."""
     specs = expand(cfg)
+    workers = workers or os.cpu_count() or 1
+    client = cluster = None
+    if dask:  # reach the cluster before anything is written
+        client, cluster = _dask_client(dask, workers)
     store = Store(out)
     atomic_write(
         Path(out) / "study.json",
         json.dumps(jsonable({"config": asdict(cfg), "keys": [s.key for s in specs]}), indent=1).encode(),
     )
     work = todo(specs, store, rerun_failed, rerun_timeouts)
-    workers = workers or os.cpu_count() or 1
     progress = Progress(len(work), len(specs) - len(work), quiet)
     payload = [asdict(s) for s in work]
     # long runs first (collocation, larger N), so the pool is not left waiting on one at the end
     payload.sort(key=lambda s: (s["transcription"] != "collocation", -s["knots"], -s["time_limit"]))
     try:
         if dask:
-            _run_dask(payload, dask, workers, store, progress)
+            _run_dask(payload, client, cluster, store, progress)
         else:
             _run_local(payload, workers, store, progress)
     finally:

@@ -32,6 +32,7 @@ import numpy as np
 
 from problems.mpcc import MPCC
 from solvers import get as get_backend
+from study.fields import check_field_types
 from study.relaxation import SCHEMES, Branches, relax
 
 RULES = ("geometric", "superlinear")
@@ -55,6 +56,7 @@ class Schedule:
     name: str = ""
 
     def __post_init__(self) -> None:
+        check_field_types(self, "schedule")
         if self.scheme not in SCHEMES:
             raise ValueError(f"schedule.scheme: {self.scheme!r} is not one of {', '.join(SCHEMES)}")
         if self.rule not in RULES:
@@ -224,7 +226,13 @@ def run(
                 break
             if sch.polish_each_stage and sch.polish and accept is not None and mpcc.npairs:
                 left = None if time_limit is None else remaining()
-                _polish(mpcc, backend, out, options if left is None else dict(options or {}) | {"max_wall_time": left}, accept)
+                _polish(
+                    mpcc,
+                    backend,
+                    out,
+                    options if left is None else dict(options or {}) | {"max_wall_time": left},
+                    accept,
+                )
                 if out.polished:
                     return out
             sigma = sch.next_sigma(sigma, kappa)

@@ -146,7 +146,9 @@ def test_refined_mesh_bisects_the_intervals_that_drift():
     np.testing.assert_allclose(out, [0.25, 0.125, 0.125, 0.125, 0.125, 0.25])
     assert out.sum() == pytest.approx(1.0)
     # the worst interval is always bisected, even below the share
-    np.testing.assert_allclose(refined_mesh(mesh, np.array([[0, 0], [1e-6, 0], [0, 0], [0, 0]]), ref), [0.25, 0.125, 0.125, 0.25, 0.25])
+    np.testing.assert_allclose(
+        refined_mesh(mesh, np.array([[0, 0], [1e-6, 0], [0, 0], [0, 0]]), ref), [0.25, 0.125, 0.125, 0.25, 0.25]
+    )
     with pytest.raises(ValueError, match="refinement.tol_pos"):
         Refinement(tol_pos=0.0)
 

@@ -101,7 +101,9 @@ def _plant(mpcc, x, check: str, size: float):
     raise AssertionError(check)
 
 
-@pytest.mark.parametrize("check", ["constraint_violation", "complementarity", "penetration", "force_gap", "cone", "slip", "goal_excess"])
+@pytest.mark.parametrize(
+    "check", ["constraint_violation", "complementarity", "penetration", "force_gap", "cone", "slip", "goal_excess"]
+)
 def test_each_residual_check_is_pinned_at_its_threshold(resting, check):
     from study.validate import THRESHOLDS
 
@@ -127,4 +129,6 @@ def test_fidelity_is_pinned_at_its_limits(resting, coordinate, limit):
         m = validate(mpcc, set_block(mpcc, x, "X", (N, coordinate), factor * tol))
         assert m[limit] == pytest.approx(factor * tol, rel=1e-6)
         assert m["faithful"] is faithful
-    assert THRESHOLDS["drift_pos"] == pytest.approx(1e-3) and THRESHOLDS["drift_theta"] == pytest.approx(np.radians(0.5))
+    assert THRESHOLDS["drift_pos"] == pytest.approx(1e-3) and THRESHOLDS["drift_theta"] == pytest.approx(
+        np.radians(0.5)
+    )

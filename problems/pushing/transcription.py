@@ -350,7 +350,13 @@ def build(
             return ca.bilin(Q, e) + ca.bilin(R, u)
 
         f = sum(
-            hs[n] / 6 * (running(err[n], U[n, :].T) + 4 * running(XC[n, 0:3].T - goal, UC[n, :].T) + running(err[n + 1], U[n + 1, :].T))
+            hs[n]
+            / 6
+            * (
+                running(err[n], U[n, :].T)
+                + 4 * running(XC[n, 0:3].T - goal, UC[n, :].T)
+                + running(err[n + 1], U[n + 1, :].T)
+            )
             for n in range(N)
         ) + ca.bilin(Q, err[N])
 

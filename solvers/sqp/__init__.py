@@ -19,10 +19,14 @@ from typing import Any
 import numpy as np
 
 from problems.mpcc import NLP
-from solvers.base import SolverResult
+from solvers.base import COMMON_OPTIONS, SolverResult, check_keys
 from solvers.sqp.method import DEFAULTS, kkt_residuals, sqp
 
 _STATUS = {"converged": "converged", "max_iter": "max_iter", "timeout": "timeout", "error": "error"}
+
+
+def check_options(options: Mapping[str, Any]) -> None:
+    check_keys(options, COMMON_OPTIONS | set(DEFAULTS), "sqp")
 
 
 def solve(
