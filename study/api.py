@@ -125,12 +125,15 @@ def solve(
     if ref is not None:
         config["refinement"] = ref.to_dict()
 
-    def attempt(problem: MPCC, tries: list[tuple[str, Schedule, np.ndarray | None, float]], from_plan: bool = False):
+    def attempt(
+        problem: MPCC, tries: list[tuple[str, Schedule, np.ndarray | None, float]], round_: int, from_plan: bool = False
+    ):
         """Solve under the first of ``tries`` (name, schedule, start point or None for
         ``problem.x0``, share of the time left) whose point is valid; the later ones are
-        fallbacks; ``metrics["start"]`` names the one that gave the point. ``from_plan``: ``problem.x0`` is a
-        valid plan interpolated onto a finer mesh, so first only the branch it identifies is
-        polished. (The Euler start is not such a plan: its forces act over whole steps, and the
+        fallbacks; ``metrics["start"]`` names the one that gave the point. Every solve tried
+        is recorded in ``runs`` under ``round_`` (its stages, iterations and time count).
+        ``from_plan``: ``problem.x0`` is a valid plan interpolated onto a finer mesh, so first
+        only the branch it identifies is polished. (The Euler start is not such a plan: its forces act over whole steps, and the
         branch it gives collocation's midpoints is not feasible.)"""
 
         def accept(x: np.ndarray) -> bool:
@@ -138,6 +141,7 @@ def solve(
 
         if from_plan:
             res = polish_from(problem, solver, problem.x0, options=options, accept=accept, time_limit=remaining())
+            runs.append((round_, res))
             if res.polished:
                 return res, validate(problem, res.x, with_fidelity=with_fidelity) | {"start": "plan"}
         for name, schedule, start, share in tries:
@@ -151,15 +155,15 @@ def solve(
                 time_limit=None if left is None else share * left,
                 x0=start,
             )
+            runs.append((round_, res))
             metrics = validate(problem, res.x, with_fidelity=with_fidelity) | {"start": name}
             left = remaining()
             if metrics["success"] or (left is not None and left <= 0):
                 break
         return res, metrics
 
-    res, metrics = attempt(mpcc, starts)
+    res, metrics = attempt(mpcc, starts, 0)
     start_used = metrics["start"]
-    runs.append((0, res))
     rounds = 0
     warm = from_sigma(REFINE_SIGMA0)
     if ref is not None:
@@ -174,9 +178,8 @@ def solve(
             if len(mesh) > ref.max_knots:
                 break
             finer = refined_problem(mpcc, res.x, mesh)
-            res_f, metrics_f = attempt(finer, [("plan", warm, None, 1.0), ("plan", sch, None, 1.0)], from_plan=True)
+            res_f, metrics_f = attempt(finer, [("plan", warm, None, 1.0), ("plan", sch, None, 1.0)], rounds + 1, True)
             rounds += 1
-            runs.append((rounds, res_f))
             if not metrics_f["success"]:
                 break
             mpcc, res, metrics = finer, res_f, metrics_f
