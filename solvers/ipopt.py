@@ -67,19 +67,25 @@ def _solver(nlp: NLP, opts: dict[str, Any], warm: bool) -> tuple[ca.Function, fl
 
 
 def check_options(options: Mapping[str, Any]) -> None:
-    """Ipopt itself judges the options: an unknown name or a wrong value type is a ``ValueError``."""
-    ipopt = {k: v for k, v in dict(options).items() if k not in COMMON_OPTIONS} | {"print_level": 0, "sb": "yes"}
+    """Ipopt itself judges each option: an unknown name or a wrong value type is a ``ValueError``
+    naming it."""
     x = ca.SX.sym("x")
-    try:
-        ca.nlpsol("ipopt_check", "ipopt", {"x": x, "f": x**2}, {"ipopt": ipopt, "print_time": False})
-    except RuntimeError as exc:
-        text = str(exc).splitlines()[-1] if str(exc) else ""
-        m = re.search(r"No such IPOPT option: (\S+)", text)
-        if m:
-            raise ValueError(
-                f"options.{m.group(1)}: not an Ipopt option (https://coin-or.github.io/Ipopt/OPTIONS.html)"
-            ) from None
-        raise ValueError(f"options: Ipopt refuses them: {text.split(': ', 1)[-1]}") from None
+    for key, value in options.items():
+        if key in COMMON_OPTIONS:
+            continue
+        try:
+            ca.nlpsol(
+                "ipopt_check", "ipopt", {"x": x, "f": x**2}, {"ipopt": {key: value, "sb": "yes"}, "print_time": False}
+            )
+        except RuntimeError as exc:
+            if "No such IPOPT option" in str(exc):
+                raise ValueError(
+                    f"options.{key}: not an Ipopt option; the adapter's keys are "
+                    f"{', '.join(sorted(set(DEFAULTS) | COMMON_OPTIONS))}, and every option of "
+                    "https://coin-or.github.io/Ipopt/OPTIONS.html is passed to Ipopt"
+                ) from None
+            reason = str(exc).strip().splitlines()[-1].rsplit(": ", 1)[-1]
+            raise ValueError(f"options.{key}: Ipopt refuses {value!r} ({reason})") from None
 
 
 def solve(
