@@ -12,9 +12,12 @@ Variable bounds are one bounding-box constraint. Options (SNOPT's names, with de
 ``minor_feasibility``          1e-8      "Minor feasibility tolerance"
 ``major_iterations``           3000      "Major iterations limit"
 ``iterations``                 200000    "Iterations limit" (minor, total)
-``max_wall_time``              600 s     "Time limit"
+``max_wall_time``              600 s     "Time limit" (see below)
 =============================  ========  =====================================
 
+Drake's SNOPT ignores "Time limit" (measured: a 1000-variable Rosenbrock ran 127 s under a
+1 ms limit), so the adapter enforces ``max_wall_time`` itself: the first cost or constraint
+evaluation past it ends the solve with status ``timeout`` at the last evaluated point.
 Any other key is passed to SNOPT as an option name. SNOPT's ``info`` code is mapped to
 the normalised statuses and kept as the raw status. Drake reports no iteration count or
 trace for SNOPT: ``iterations`` counts constraint evaluations with derivatives instead
@@ -48,6 +51,10 @@ _NAMES = {
     "iterations": "Iterations limit",
     "max_wall_time": "Time limit",
 }
+
+
+class _OutOfTime(Exception):
+    """Raised from a user function once ``max_wall_time`` has passed; Drake ends the solve."""
 
 
 def status_of(info: int) -> str:
@@ -90,13 +97,24 @@ def solve(
     p = np.asarray(p, float)
     calls = {"jac": 0}
 
+    deadline = [np.inf]  # s (perf_counter), set just before Solve
+    last = {"x": np.clip(np.asarray(x0, float), nlp.lbx, nlp.ubx)}
+
+    def on_time(v) -> None:
+        """Drake's SNOPT ignores "Time limit": the limit is enforced here, at every evaluation."""
+        last["x"] = np.array(v, float).ravel()
+        if time.perf_counter() > deadline[0]:
+            raise _OutOfTime
+
     def cost(z):
+        on_time(z if z.dtype == float else ExtractValue(z))
         if z.dtype == float:
             return F.objective(z, p)
         v = ExtractValue(z).ravel()
         return AutoDiffXd(F.objective(v, p), F.gradient(v, p) @ ExtractGradient(z))
 
     def constraints(z):
+        on_time(z if z.dtype == float else ExtractValue(z))
         if z.dtype == float:
             return F.constraints(z, p)
         v = ExtractValue(z).ravel()
@@ -122,7 +140,24 @@ def solve(
         prog.SetSolverOption(solver.solver_id(), _NAMES.get(key, key), value)
     build = time.perf_counter() - t0
     t1 = time.perf_counter()
-    res = solver.Solve(prog)
+    deadline[0] = t1 + float(opts["max_wall_time"])
+    try:
+        res = solver.Solve(prog)
+    except RuntimeError as exc:
+        if _OutOfTime.__name__ not in str(exc):
+            raise
+        xs = last["x"]
+        return SolverResult(
+            status="timeout",
+            raw_status="wall-time limit (enforced by the adapter)",
+            x=xs,
+            objective=float(F.objective(xs, p)),
+            iterations=calls["jac"],
+            solve_time=time.perf_counter() - t1,
+            build_time=build,
+            evaluations=dict(F.counters),
+            message="stopped at the last point SNOPT evaluated",
+        )
     wall = time.perf_counter() - t1
     info = int(res.get_solver_details().info)
     xs = np.asarray(res.GetSolution(x), float)

@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from problems.scenario import MAX_KNOTS
+from study.io import jsonable
 
 CONFIG_DIR = Path(__file__).with_name("configs")
 STUDY_KEYS = {"name", "description", "repetitions", "time_limit", "grid"}
@@ -91,17 +92,9 @@ class RunSpec:
         return d
 
     def with_key(self) -> RunSpec:
-        text = json.dumps(self.canonical(), sort_keys=True, default=_jsonable)
+        text = json.dumps(jsonable(self.canonical()), sort_keys=True)
         key = hashlib.sha256(text.encode()).hexdigest()[:16]
         return RunSpec(**{**asdict(self), "key": key})
-
-
-def _jsonable(v):
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    if isinstance(v, np.generic):
-        return v.item()
-    raise TypeError(f"not JSON serialisable: {type(v).__name__}")
 
 
 @dataclass

@@ -112,7 +112,7 @@ def matrix(df: pd.DataFrame, backend: str) -> pd.DataFrame:
 
 
 def write(df: pd.DataFrame, out: Path) -> Path:
-    from study.outputs import atomic_write
+    from study.io import atomic_write
 
     out.mkdir(parents=True, exist_ok=True)
     n_problems = df.problem.nunique()

@@ -3,46 +3,19 @@
 from __future__ import annotations
 
 import json
-import math
 import os
-import tempfile
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
 
 from problems.pushing.model import STATE_NAMES
-from study.api import RunRecord
+from study.io import FILE_MODE, atomic_write, jsonable, temporary_folder  # noqa: F401 - re-exported
 from study.validate import THRESHOLDS, pushing_trajectory
 
-
-def jsonable(v: Any) -> Any:
-    """A JSON-safe copy: numpy arrays and scalars to lists and numbers, non-finite floats to None."""
-    if isinstance(v, dict):
-        return {str(k): jsonable(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [jsonable(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return jsonable(v.tolist())
-    if isinstance(v, np.generic):
-        return jsonable(v.item())
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return v
-
-
-def atomic_write(path: Path, data: bytes) -> None:
-    """Write via a temporary file in the same folder and rename: never half a file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+if TYPE_CHECKING:  # the outputs do not import the solvers
+    from study.api import RunRecord
 
 
 def trajectory_frame(rec: RunRecord) -> pd.DataFrame:
@@ -124,13 +97,13 @@ def write_outputs(rec: RunRecord, out: Path, figure: bool = True) -> list[Path]:
     # everything is computed before the first file is written; the folder is written beside
     # ``out`` and renamed into place, so no file of an earlier run in ``out`` survives
     check_output_folder(out, "out")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    tmp = temporary_folder(out)
     for p, data in files.items():
         (tmp / p.name).write_bytes(data)
+        os.chmod(tmp / p.name, FILE_MODE)
     old = None
     if out.exists():
-        old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old.", dir=out.parent))
+        old = temporary_folder(out, "old.")
         os.replace(out, old / out.name)
     os.replace(tmp, out)
     if old is not None:

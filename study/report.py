@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 
 from study import figures, tables
-from study.outputs import atomic_write
+from study.io import atomic_write
 from study.validate import THRESHOLDS
 
 METRICS = """\

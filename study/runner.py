@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from study.config import RunSpec, StudyConfig, expand
-from study.outputs import atomic_write, jsonable
+from study.io import atomic_write, jsonable
 
 HARD_FACTOR, HARD_GRACE = 1.25, 15.0  # hard limit = HARD_FACTOR * time_limit + HARD_GRACE (s)
 

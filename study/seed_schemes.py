@@ -68,7 +68,7 @@ def tasks(backends: list[str] | None = None, scenario: str = "seed") -> list[dic
 
 
 def write(df: pd.DataFrame, out: Path) -> Path:
-    from study.outputs import atomic_write
+    from study.io import atomic_write
 
     cols = [
         "backend",

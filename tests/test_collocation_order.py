@@ -1,4 +1,6 @@
-"""Transcription accuracy on an ODE with a known solution: error shrinks at the method's order."""
+"""Transcription accuracy on an ODE with a known solution: the project's Hermite-Simpson
+midpoint formulas converge at fourth order. (Euler's first order is seen on the pushing
+task itself: its replay drift shrinks as N grows, ``tests/test_solve.py``.)"""
 
 import numpy as np
 
@@ -30,13 +32,6 @@ def hermite_simpson(T, N):
     return x
 
 
-def euler(T, N):
-    h, x = T / N, np.array([1.0, 0.0])
-    for _ in range(N):
-        x = x + h * A @ x
-    return x
-
-
 def observed_order(method):
     T = 2.0
     errs = [np.linalg.norm(method(T, N) - exact(T)) for N in (20, 40, 80)]
@@ -46,6 +41,3 @@ def observed_order(method):
 def test_hermite_simpson_is_fourth_order():
     assert all(3.8 < p < 4.2 for p in observed_order(hermite_simpson))
 
-
-def test_euler_is_first_order():
-    assert all(0.9 < p < 1.1 for p in observed_order(euler))

@@ -41,7 +41,10 @@ STAGE_KEYS = {
 @pytest.mark.parametrize("name", [*KNOWN_POINTS, *KNOWN_VALUE_ONLY])
 def test_each_scheme_reaches_the_known_solution(scheme, name):
     mpcc = PROBLEMS[name]()
-    rec = solve(mpcc, solver="ipopt", schedule={"scheme": scheme, "sigma0": 1.0})
+    x0 = np.asarray(mpcc.x0, float)
+    if name in KNOWN_POINTS and np.linalg.norm(x0 - KNOWN_POINTS[name]) < 0.1:
+        x0 = np.asarray(KNOWN_POINTS[name]) + 0.5  # kth1 starts at its solution: start elsewhere
+    rec = solve(mpcc, solver="ipopt", schedule={"scheme": scheme, "sigma0": 1.0}, x0=x0)
     assert classify(mpcc, rec.x, rec.objective, rec.success) == "solved", (rec.objective, rec.metrics)
     if name in KNOWN_POINTS:
         np.testing.assert_allclose(rec.x, KNOWN_POINTS[name], atol=1e-4)

@@ -108,16 +108,16 @@ def constructed_backends(monkeypatch):
 
 
 def test_hanging_and_crashing_backends_become_rows(tmp_path, constructed_backends):
-    cfg = parse_config({**tiny(solvers=["hang", "crash", "ipopt"]), "time_limit": 2.0})
-    t0 = time.perf_counter()
+    # the hang never returns, so this call ends only because it is killed at 1.25 * 2 + 2 s;
+    # the Ipopt cell gets a limit of its own, far from what it needs under load
+    solvers_ = ["hang", "crash", {"name": "ipopt", "time_limit": 120.0}]
+    cfg = parse_config({**tiny(solvers=solvers_), "time_limit": 2.0})
     counts = runner.run_study(cfg, tmp_path, workers=2, quiet=True)
-    elapsed = time.perf_counter() - t0
     recs = {r["config"]["solver"]: r for r in runner.Store(tmp_path).records()}
     assert counts["cells"] == 3 and set(recs) == {"hang", "crash", "ipopt"}
     assert recs["hang"]["status"] == "timeout" and "hard limit" in recs["hang"]["raw_status"]
     assert recs["crash"]["status"] == "error" and "exit -11" in recs["crash"]["raw_status"]
     assert recs["ipopt"]["success"]
-    assert elapsed < 30  # the hang was killed at 1.25 * 2 + 2 s, not waited for
 
 
 # ------------------------------------------------------------------ resume

@@ -16,8 +16,8 @@ import numpy as np
 
 from problems import geometry as geo
 from problems.mpcc import MPCC
+from problems.pushing.friction import smoothed_speed
 from problems.pushing.model import SliderModel
-from problems.pushing.transcription import smoothed_speed
 
 APPROACH_FRACTION = 1 / 3  # share of the horizon the pusher spends reaching the slider
 GAMMA_FLOOR = 1e-3  # m/s, smallest start value of the complementarity friction's speed gamma

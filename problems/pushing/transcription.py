@@ -93,6 +93,8 @@ import casadi as ca
 import numpy as np
 
 from problems.mpcc import MPCC
+from problems.pushing.friction import SMOOTHINGS, SPEED_SMOOTHING, smoothed_speed
+from problems.pushing.guess import initial_guess
 from problems.pushing.model import SliderModel
 from problems.scenario import Scenario
 from problems.variables import VariableLayout
@@ -100,29 +102,8 @@ from problems.variables import VariableLayout
 Transcription = Literal["euler", "collocation"]
 Friction = Literal["seed", "complementarity"]
 TRANSCRIPTIONS = ("euler", "collocation")
-SPEED_SMOOTHING = 1e-3  # m/s, delta of the seed friction's smoothed speed |v|_delta
 FRICTIONS = ("seed", "complementarity")
-SMOOTHINGS = ("sqrt", "huber")
 DEFAULT_SMOOTHING = {"euler": "sqrt", "collocation": "huber"}  # measured choices, see module docstring
-
-
-def smoothed_speed(q, delta: float, kind: str):
-    """Smoothed speed |v|_delta (m/s) from ``q = |v|^2``, for CasADi or numpy arguments.
-
-    ``"sqrt"``: ``sqrt(q + delta^2)``. ``"huber"``: ``sqrt(q)`` for ``|v| >= delta`` and
-    ``(q + delta^2) / (2 delta)`` below (C1 at ``|v| = delta``): exact Coulomb above delta.
-    """
-    symbolic = isinstance(q, (ca.SX, ca.MX))
-    sqrt = ca.sqrt if symbolic else np.sqrt
-    if kind == "sqrt":
-        return sqrt(q + delta**2)
-    if kind != "huber":
-        raise ValueError(f"smoothing: {kind!r} is not one of {SMOOTHINGS}")
-    below = (q + delta**2) / (2 * delta)
-    if symbolic:
-        return ca.if_else(q >= delta**2, ca.sqrt(ca.fmax(q, delta**2)), below)
-    q = np.asarray(q, float)
-    return np.where(q >= delta**2, np.sqrt(np.maximum(q, delta**2)), below)
 
 
 class _Constraints:
@@ -389,7 +370,5 @@ def build(
             "row_labels": C.rows,
         },
     )
-    from problems.pushing.guess import initial_guess
-
     mpcc.x0 = initial_guess(mpcc, model, overrides=guess)
     return mpcc

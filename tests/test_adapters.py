@@ -1,0 +1,54 @@
+"""Every registered backend, checked the same way: from a start that is not the solution it
+reaches a published optimum, judged from the returned point alone (an adapter that returns
+its start point, or a stale point with a good flag, fails)."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import solvers
+from problems.macmpec import PROBLEMS
+from problems.mpcc import NLP
+from study import solve
+
+# Hock & Schittkowski problem 71: optimum f* = 17.0140173 at x* below (Hock & Schittkowski 1981)
+HS71_X = np.array([1.0, 4.74299963, 3.82114998, 1.37940829])
+HS71_F = 17.0140173
+
+
+def hs71() -> NLP:
+    x = ca.SX.sym("x", 4)
+    return NLP(
+        x=x,
+        f=x[0] * x[3] * (x[0] + x[1] + x[2]) + x[2],
+        g=ca.vertcat(x[0] * x[1] * x[2] * x[3], ca.sumsqr(x)),
+        lbg=[25, 40],
+        ubg=[np.inf, 40],
+        lbx=1,
+        ubx=5,
+        x0=[1, 5, 5, 1],
+        name="hs71",
+    )
+
+
+@pytest.mark.parametrize("name", solvers.available())
+def test_each_backend_reaches_the_hs71_optimum_from_its_standard_start(name):
+    nlp = hs71()
+    res = solvers.get(name).solve(nlp, nlp.x0, nlp.p_value, options={"max_wall_time": 60.0})
+    assert res.status == "converged", res.raw_status
+    np.testing.assert_allclose(res.x, HS71_X, atol=2e-4)
+    f = float(ca.Function("f", [nlp.x], [nlp.f])(res.x))
+    assert f == pytest.approx(HS71_F, abs=1e-5)  # the objective of the returned point, not the reported one
+    assert nlp.constraint_violation(res.x) <= 1e-6
+
+
+@pytest.mark.parametrize("name", solvers.available())
+def test_each_backend_solves_bard1_whose_start_is_not_the_solution(name):
+    """bard1 (MacMPEC, f* = 17 at x = 1, y = 0, l = (3.5, 0, 0)): validated from the returned point."""
+    mpcc = PROBLEMS["bard1"]()
+    assert np.linalg.norm(mpcc.x0 - [1, 0, 3.5, 0, 0]) > 1
+    rec = solve(mpcc, solver=name, schedule="scholtes", time_limit=120)
+    assert rec.success, rec.summary()
+    assert rec.objective == pytest.approx(17.0, abs=1e-4)
