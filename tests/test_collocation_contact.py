@@ -8,15 +8,31 @@ import pytest
 from problems import build_pushing, load_scenario
 from problems.mpcc import NLP
 from solvers import get
-from study.relaxation import Branches
 
 
 def sticking_branch(mpcc, side: int) -> NLP:
     """The branch NLP of 'the pusher sticks to ``side`` throughout': gap = slip = 0 there,
-    no force on the other sides (pairs chosen by their labels and side order)."""
+    no force on the other sides (pairs chosen by their labels and side order), every pair
+    side written as a row ``[G; H]`` with its bounds choosing the branch."""
     M = len(mpcc.meta["scenario"].vertices)
     on_side = np.arange(mpcc.npairs) % M == side  # every label's pairs come in side order 0..M-1
-    return Branches(mpcc).nlp(on_g=~on_side)  # G = lambda = 0 off the side, H = gap = slip = 0 on it
+    k = mpcc.npairs
+    ubg = np.r_[mpcc.ubg, np.where(on_side, np.inf, 0.0), np.where(on_side, 0.0, np.inf)]
+    return NLP(
+        x=mpcc.x,
+        f=mpcc.f,
+        g=ca.vertcat(mpcc.g, mpcc.G, mpcc.H),  # G = lambda = 0 off the side, H = gap = slip = 0 on it
+        lbg=np.r_[mpcc.lbg, np.zeros(2 * k)],
+        ubg=ubg,
+        lbx=mpcc.lbx,
+        ubx=mpcc.ubx,
+        x0=mpcc.x0,
+        p=mpcc.p,
+        p_value=mpcc.p_value,
+        name=f"{mpcc.name}/sticking",
+        blocks=mpcc.blocks,
+        meta=mpcc.meta,
+    )
 
 
 def tied_midpoint_control(mpcc, nlp: NLP) -> NLP:

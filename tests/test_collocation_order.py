@@ -40,4 +40,3 @@ def observed_order(method):
 
 def test_hermite_simpson_is_fourth_order():
     assert all(3.8 < p < 4.2 for p in observed_order(hermite_simpson))
-

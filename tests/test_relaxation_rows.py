@@ -107,3 +107,20 @@ def test_exact_solves_a_strictly_complementary_problem():
     out = run(mpcc, "ipopt", "exact")
     np.testing.assert_allclose(out.x, [1.0, 0.0], atol=1e-6)
     assert out.objective == pytest.approx(1.0, abs=1e-6)
+
+
+def test_a_branch_fixes_variable_sides_by_bounds_and_the_others_by_rows():
+    from study.relaxation import Branches
+
+    x = ca.SX.sym("x", 3)
+    G = ca.vertcat(x[0], x[0])  # one variable in two pairs
+    H = ca.vertcat(x[1] + x[2], x[2])
+    mpcc = MPCC(x=x, f=ca.sumsqr(x), G=G, H=H, name="branches", lbx=0, ubx=10)
+    b = Branches(mpcc)
+    first = b.nlp([True, False])  # G_0 = x0 = 0, H_1 = x2 = 0
+    np.testing.assert_array_equal(first.ubx, [0, 10, 0])
+    assert first.ng == mpcc.ng + 1  # only x1 + x2 is a row, left free: >= 0
+    assert (first.lbg[-1], first.ubg[-1]) == (0.0, np.inf)
+    second = b.nlp([False, True])  # H_0 = x1 + x2 = 0 (a row), G_1 = x0 = 0
+    np.testing.assert_array_equal(second.ubx, [0, 10, 10])
+    assert (second.lbg[-1], second.ubg[-1]) == (0.0, 0.0)

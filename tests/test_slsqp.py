@@ -79,6 +79,7 @@ def test_macmpec_subset_under_scholtes(name):
     assert classify(mpcc, rec.x, rec.objective, rec.success) == "solved", (rec.objective, rec.metrics)
 
 
+@pytest.mark.slow
 def test_seed_scenario_result_is_what_the_validator_says():
     """A short SLSQP run on the seed task: whatever SLSQP reports, success is the validator's verdict."""
     from study.validate import validate

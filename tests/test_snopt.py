@@ -62,6 +62,7 @@ def test_macmpec_subset_under_scholtes(name):
     assert classify(mpcc, rec.x, rec.objective, rec.success) == "solved", (rec.objective, rec.metrics)
 
 
+@pytest.mark.slow
 def test_seed_scenario_succeeds_per_the_validator():
     from study import solve
     from study.validate import validate

@@ -57,6 +57,7 @@ def test_mpcc_rejects_mismatched_pairs():
         ("collocation", "complementarity", "ipopt"),
     ],
 )
+@pytest.mark.slow
 def test_seed_task_succeeds(transcription, friction, solver):
     rec = solve("seed", solver=solver, schedule="scholtes", transcription=transcription, friction=friction)
     m = rec.metrics
@@ -75,6 +76,7 @@ def test_seed_task_succeeds(transcription, friction, solver):
         assert np.sum(rec.mpcc.meta["mesh"]) == pytest.approx(1.5)
 
 
+@pytest.mark.slow
 def test_euler_drift_shrinks_as_the_mesh_grows():
     # first order: the replay drift falls with N, and at the scenario's own N = 10 it is
     # far outside the fidelity limit (which is why collocation is refined instead)

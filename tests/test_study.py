@@ -107,6 +107,7 @@ def constructed_backends(monkeypatch):
     del solvers.REGISTRY["hang"], solvers.REGISTRY["crash"]
 
 
+@pytest.mark.slow
 def test_hanging_and_crashing_backends_become_rows(tmp_path, constructed_backends):
     # the hang never returns, so this call ends only because it is killed at 1.25 * 2 + 2 s;
     # the Ipopt cell gets a limit of its own, far from what it needs under load
@@ -121,6 +122,7 @@ def test_hanging_and_crashing_backends_become_rows(tmp_path, constructed_backend
 
 
 # ------------------------------------------------------------------ resume
+@pytest.mark.slow
 def test_interrupted_study_resumes_without_loss_or_duplicates(tmp_path):
     cfg_file = tmp_path / "resume.toml"
     cfg_file.write_text(
@@ -164,6 +166,7 @@ def test_rerun_timeouts_redoes_only_those(tmp_path):
 COMPARED = ("status", "raw_status", "success", "objective", "iterations")
 
 
+@pytest.mark.slow
 def test_dask_local_cluster_gives_the_same_records_as_the_process_pool(tmp_path):
     cfg = parse_config(tiny(scenarios=["translate", "seed"], knots=[5]))
     runner.run_study(cfg, tmp_path / "pool", workers=2, quiet=True)
@@ -261,6 +264,7 @@ def test_summary_and_profile_on_a_hand_made_table():
     assert share[("b", 4.0)] == pytest.approx(2 / 3)  # the failure never counts
 
 
+@pytest.mark.slow
 def test_report_is_written_from_records(tmp_path):
     runner.run_study(parse_config(tiny(scenarios=["seed"], knots=[6])), tmp_path, workers=1, quiet=True)
     from study.report import write_report
