@@ -244,13 +244,28 @@ def test_an_unreachable_dask_scheduler_fails_fast_and_writes_nothing(capsys, tmp
 
 # ----------------------------------------------------------------------------- report
 def test_report_skips_a_corrupt_record_and_names_it(capsys, tmp_path):
-    runs = sorted((Path(__file__).resolve().parent.parent / "results" / "default" / "runs").glob("*.json"))[:3]
+    from study import runner
+    from study.config import parse_config
+
+    cfg = parse_config(
+        {
+            "name": "three",
+            "time_limit": 60.0,
+            "grid": [
+                {
+                    "scenarios": ["translate"],
+                    "knots": [5],
+                    "solvers": ["ipopt"],
+                    "schedules": ["scholtes", "lin-fukushima", "elastic-inf"],
+                }
+            ],
+        }
+    )
     res = tmp_path / "res"
-    (res / "runs").mkdir(parents=True)
-    for p in runs:
-        shutil.copy(p, res / "runs" / p.name)
-    corrupt = res / "runs" / runs[0].name
-    corrupt.write_text(corrupt.read_text()[:100])  # a half-written record
+    runner.run_study(cfg, res, workers=2, quiet=True)
+    runs = sorted((res / "runs").glob("*.json"))
+    assert len(runs) == 3
+    runs[0].write_text(runs[0].read_text()[:100])  # a half-written record
     assert main(["report", str(res)]) == 0
     err = capsys.readouterr().err
     assert runs[0].name in err and "Traceback" not in err

@@ -75,8 +75,18 @@ def test_unfaithful_plan_is_flagged(resting):
 
 # ---------------------------------------------------------------- thresholds, pinned
 # Each case plants a defect of a chosen size in the exact resting plan: at half its threshold
-# the check passes, at twice its threshold the validator names it. A validator made lenient
-# (or strict) by any factor of 2 or more fails here.
+# the check passes, at twice its threshold the validator names it. The thresholds are the
+# documented ones (docs/validation.md: 1e-6 in each residual's units), written here, not read
+# from the validator, so a validator made lenient (or strict) by any factor of 2 fails here.
+DOCUMENTED = {
+    "constraint_violation": 1e-6,
+    "complementarity": 1e-6,
+    "penetration": 1e-6,  # m
+    "force_gap": 1e-6,  # N m
+    "cone": 1e-6,  # N
+    "slip": 1e-6,  # N m
+    "goal_excess": 1e-6,  # m or rad beyond the goal tolerance
+}
 
 
 def _plant(mpcc, x, check: str, size: float):
@@ -105,10 +115,8 @@ def _plant(mpcc, x, check: str, size: float):
     "check", ["constraint_violation", "complementarity", "penetration", "force_gap", "cone", "slip", "goal_excess"]
 )
 def test_each_residual_check_is_pinned_at_its_threshold(resting, check):
-    from study.validate import THRESHOLDS
-
     mpcc, x = resting
-    tol = THRESHOLDS[check] if check != "goal_excess" else 1e-6  # GOAL_SLACK
+    tol = DOCUMENTED[check]
     inside = validate(mpcc, _plant(mpcc, x, check, 0.5 * tol), with_fidelity=False)
     outside = validate(mpcc, _plant(mpcc, x, check, 2.0 * tol), with_fidelity=False)
     assert inside[check] == pytest.approx(0.5 * tol, rel=0.05)
