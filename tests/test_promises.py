@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import re
 import shutil
+from dataclasses import asdict
 from pathlib import Path
 
 from problems import shipped_names
@@ -64,3 +65,16 @@ def test_a_run_key_depends_on_the_scenario_content_not_its_file_name(tmp_path):
     changed = tmp_path / "changed.toml"
     changed.write_text(Path(copy).read_text().replace("mass = 1.0", "mass = 1.1"))
     assert keys(str(changed)) != keys("seed")
+
+
+def test_a_known_but_missing_solver_gives_skipped_rows(monkeypatch):
+    import solvers
+    from study import runner
+
+    monkeypatch.setitem(solvers.MISSING, "absent", "not built here")
+    cfg = parse_config(
+        {"name": "m", "grid": [{"scenarios": ["seed"], "solvers": ["absent"], "schedules": ["scholtes"]}]}
+    )
+    (spec,) = expand(cfg, version="v")  # accepted at load time, one cell
+    rec = runner.execute(asdict(spec))  # what a worker runs
+    assert rec["status"] == "skipped" and rec["success"] is False and "not built here" in rec["raw_status"]
