@@ -133,8 +133,9 @@ def solve(
         fallbacks; ``metrics["start"]`` names the one that gave the point. Every solve tried
         is recorded in ``runs`` under ``round_`` (its stages, iterations and time count).
         ``from_plan``: ``problem.x0`` is a valid plan interpolated onto a finer mesh, so first
-        only the branch it identifies is polished. (The Euler start is not such a plan: its forces act over whole steps, and the
-        branch it gives collocation's midpoints is not feasible.)"""
+        only the branch it identifies is polished. (The Euler start is not such a plan: its
+        forces act over whole steps, and the branch it gives collocation's midpoints is not
+        feasible.)"""
 
         def accept(x: np.ndarray) -> bool:
             return bool(validate(problem, x, with_fidelity=False)["success"])

@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 
 from problems.pushing.model import STATE_NAMES
-from study.io import FILE_MODE, atomic_write, jsonable, temporary_folder  # noqa: F401 - re-exported
+from study.io import FILE_MODE, jsonable, temporary_folder
 from study.validate import THRESHOLDS, pushing_trajectory
 
 if TYPE_CHECKING:  # the outputs do not import the solvers

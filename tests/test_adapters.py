@@ -10,27 +10,12 @@ import pytest
 
 import solvers
 from problems.macmpec import PROBLEMS
-from problems.mpcc import NLP
 from study import solve
+from tests.test_sqp import hs71  # HS71 from its standard start (1, 5, 5, 1)
 
 # Hock & Schittkowski problem 71: optimum f* = 17.0140173 at x* below (Hock & Schittkowski 1981)
 HS71_X = np.array([1.0, 4.74299963, 3.82114998, 1.37940829])
 HS71_F = 17.0140173
-
-
-def hs71() -> NLP:
-    x = ca.SX.sym("x", 4)
-    return NLP(
-        x=x,
-        f=x[0] * x[3] * (x[0] + x[1] + x[2]) + x[2],
-        g=ca.vertcat(x[0] * x[1] * x[2] * x[3], ca.sumsqr(x)),
-        lbg=[25, 40],
-        ubg=[np.inf, 40],
-        lbx=1,
-        ubx=5,
-        x0=[1, 5, 5, 1],
-        name="hs71",
-    )
 
 
 @pytest.mark.parametrize("name", solvers.available())
