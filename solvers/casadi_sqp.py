@@ -42,6 +42,13 @@ _STATUS = {
 }
 
 
+def status_of(raw: str, success: bool) -> str:
+    """sqpmethod's ``return_status`` to the normalised statuses (``User_Requested_Stop`` is the
+    adapter's own wall-time callback); an unlisted status is ``converged`` only if CasADi's
+    ``success`` flag says so."""
+    return _STATUS.get(raw, "converged" if success else "error")
+
+
 def check_options(options: Mapping[str, Any]) -> None:
     """The keys of ``DEFAULTS``, ``qpsol_options``, or any sqpmethod option (``ca.nlpsol_options``)."""
     allowed = COMMON_OPTIONS | set(DEFAULTS) | {"qpsol_options"} | set(ca.nlpsol_options("sqpmethod"))
@@ -141,7 +148,7 @@ def _make(qpsol: str):
         dt = time.perf_counter() - t1
         st = solver.stats()
         raw = str(st.get("return_status", "unknown"))
-        status = _STATUS.get(raw, "converged" if st.get("success") else "error")
+        status = status_of(raw, bool(st.get("success")))
         it = st.get("iterations", {})
         trace = [
             {"obj": float(o), "inf_pr": float(a), "inf_du": float(b)}

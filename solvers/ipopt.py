@@ -41,6 +41,12 @@ _STATUS = {
 }
 
 
+def status_of(raw: str) -> str:
+    """Ipopt's ``return_status`` (its ApplicationReturnStatus names) to the normalised statuses;
+    anything not listed (step failures, invalid numbers, exceptions) is ``error``."""
+    return _STATUS.get(raw, "error")
+
+
 def _solver(nlp: NLP, opts: dict[str, Any], warm: bool) -> tuple[ca.Function, float]:
     key = ("ipopt", warm, tuple(sorted((k, repr(v)) for k, v in opts.items())))
     if key in nlp.cache:
@@ -118,7 +124,7 @@ def solve(
     ]
     evals = {k.removeprefix("n_call_nlp_"): int(v) for k, v in st.items() if k.startswith("n_call_nlp_")}
     return SolverResult(
-        status=_STATUS.get(raw, "error"),
+        status=status_of(raw),
         raw_status=raw,
         x=np.asarray(sol["x"], float).ravel(),
         objective=float(sol["f"]),

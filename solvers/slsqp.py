@@ -46,6 +46,11 @@ _STATUS = {
 }
 
 
+def status_of(mode: int) -> str:
+    """scipy's SLSQP exit mode (``OptimizeResult.status``) to the normalised statuses."""
+    return _STATUS.get(int(mode), "error")
+
+
 class _Timeout(Exception):
     pass
 
@@ -170,7 +175,7 @@ def solve(
             evaluations=dict(F.counters),
         )
     return SolverResult(
-        status=_STATUS.get(int(res.status), "error"),
+        status=status_of(res.status),
         raw_status=f"{res.status}: {res.message}",
         x=np.asarray(res.x, float),
         objective=float(res.fun),

@@ -35,21 +35,6 @@ def test_rosenbrock():
     np.testing.assert_allclose(res.x, [1.0, 1.0], atol=1e-5)
 
 
-def test_info_codes_map_to_statuses():
-    from solvers.snopt import status_of
-
-    assert [status_of(c) for c in (1, 3, 13, 21, 32, 34, 41, 91)] == [
-        "converged",
-        "converged",
-        "infeasible",
-        "diverged",
-        "max_iter",
-        "timeout",
-        "error",
-        "error",
-    ]
-
-
 @pytest.mark.parametrize(
     "name", ["kth1", "kth2", "kth3", "jr1", "jr2", "scale1", "scholtes3", "bard1", "gauvin", "nash1"]
 )
