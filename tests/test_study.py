@@ -116,7 +116,8 @@ def test_hanging_and_crashing_backends_become_rows(tmp_path, constructed_backend
     counts = runner.run_study(cfg, tmp_path, workers=2, quiet=True)
     recs = {r["config"]["solver"]: r for r in runner.Store(tmp_path).records()}
     assert counts["cells"] == 3 and set(recs) == {"hang", "crash", "ipopt"}
-    assert recs["hang"]["status"] == "timeout" and "hard limit" in recs["hang"]["raw_status"]
+    assert recs["hang"]["status"] == "timeout" and "killed at the hard limit 4.5 s" in recs["hang"]["raw_status"]
+    assert recs["hang"]["wall_time"] >= 1.25 * 2.0 + 2.0  # not killed before HARD_FACTOR * limit + HARD_GRACE
     assert recs["crash"]["status"] == "error" and "exit -11" in recs["crash"]["raw_status"]
     assert recs["ipopt"]["success"]
 
