@@ -7,6 +7,7 @@ solve are reported separately; every repetition rebuilds from scratch. Writes
 
 from __future__ import annotations
 
+import argparse
 import datetime as dt
 import os
 import platform
@@ -15,6 +16,8 @@ import sys
 from pathlib import Path
 
 import numpy as np
+
+from study.io import atomic_write
 
 REPEATS = 5
 SCALING_KNOTS = (10, 20, 40, 80)
@@ -328,9 +331,8 @@ def _scaling_plot(rows: list[dict], variant: str) -> None:
     plt.close(fig)
 
 
-def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    repeats = int(argv[0]) if argv else REPEATS
+def ipopt_section(repeats: int = REPEATS) -> list[str]:
+    """Median wall time of the seed task with Ipopt, per transcription and friction."""
     cases = [
         ("euler", "seed", None, repeats),
         ("euler", "complementarity", None, repeats),
@@ -341,20 +343,68 @@ def main(argv: list[str] | None = None) -> int:
     for tr, fr, n, r in cases:
         rows.append(bench_case(tr, fr, n, r))
         print(rows[-1], flush=True)
-    lines = [
-        "# Benchmarks\n",
-        f"{dt.datetime.now(dt.UTC):%Y-%m-%d %H:%M UTC}; {platform.processor() or platform.machine()}, "
-        f"{os.cpu_count()} cores; Python {platform.python_version()}. Timings are measured on a shared machine: "
-        "read ratios within one run, not absolute values across runs.\n",
+    return [
+        "",
         "## Ipopt on the seed scenario (scholtes schedule)\n",
         "Wall time covers build, all stages, polish and validation without the replay.\n",
         *_table(rows),
     ]
-    lines += fidelity_section()
-    lines += slsqp_section()
-    lines += sqp_section()
-    Path("results").mkdir(exist_ok=True)
-    Path("results/bench.md").write_text("\n".join(lines) + "\n")
+
+
+SECTIONS = {"ipopt": ipopt_section, "fidelity": fidelity_section, "slsqp": slsqp_section, "sqp": sqp_section}
+BENCH_FILE = Path("results/bench.md")
+
+
+def _machine() -> str:
+    return (
+        f"{dt.datetime.now(dt.UTC):%Y-%m-%d %H:%M UTC}; {platform.processor() or platform.machine()}, "
+        f"{os.cpu_count()} cores; Python {platform.python_version()}"
+    )
+
+
+def _sections(text: str) -> tuple[list[str], dict[str, list[str]]]:
+    """``results/bench.md`` split into its header and its ``## `` sections (by title)."""
+    head: list[str] = []
+    body: dict[str, list[str]] = {}
+    current = head
+    for line in text.splitlines():
+        if line.startswith("## "):
+            current = body.setdefault(line, [])
+        current.append(line)
+    return head, body
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m study.bench", description=__doc__.splitlines()[0])
+    parser.add_argument("repeats", nargs="?", type=int, default=REPEATS, help="repetitions of the Ipopt cases")
+    parser.add_argument(
+        "--only",
+        choices=sorted(SECTIONS),
+        help="run one section and replace it in results/bench.md (dated in its first line)",
+    )
+    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    note = (
+        "Timings are measured on a shared machine: read ratios within one section, not absolute values "
+        "across sections or runs.\n"
+    )
+    if args.only:
+        section = SECTIONS[args.only](args.repeats) if args.only == "ipopt" else SECTIONS[args.only]()
+        fresh = "\n".join(section).splitlines()
+        title = next(line for line in fresh if line.startswith("## "))
+        fresh.insert(
+            fresh.index(title) + 1, f"\nMeasured alone: {_machine()} (`python -m study.bench --only {args.only}`)."
+        )
+        head, body = _sections(BENCH_FILE.read_text() if BENCH_FILE.exists() else "# Benchmarks\n")
+        body[title] = fresh[fresh.index(title) :]
+        lines = head + [line for sec in body.values() for line in sec]
+    else:
+        lines = ["# Benchmarks\n", f"{_machine()}. {note}"]
+        lines += ipopt_section(args.repeats)
+        lines += fidelity_section()
+        lines += slsqp_section()
+        lines += sqp_section()
+    BENCH_FILE.parent.mkdir(exist_ok=True)
+    atomic_write(BENCH_FILE, ("\n".join(lines).rstrip("\n") + "\n").encode())
     print("\n".join(lines))
     return 0
 

@@ -59,3 +59,17 @@ def test_perturbation_lines_count_validated_runs_per_solver():
     ]
     head = perturbation_lines(runs)[0]
     assert "ipopt 4/4 validated" in head and "sqp 2/4 validated" in head
+
+
+def test_one_section_rerun_replaces_only_that_section(tmp_path, monkeypatch):
+    from study import bench
+
+    path = tmp_path / "bench.md"
+    path.write_text("# Benchmarks\n\nheader\n\n## A\n\nold a\n\n## Time to a faithful plan\n\nold f\n\n## B\n\nold b\n")
+    monkeypatch.setattr(bench, "BENCH_FILE", path)
+    monkeypatch.setitem(bench.SECTIONS, "fidelity", lambda: ["\n## Time to a faithful plan\n", "| new |"])
+    assert bench.main(["--only", "fidelity"]) == 0
+    text = path.read_text()
+    assert "old f" not in text and "| new |" in text and "--only fidelity" in text
+    assert text.index("old a") < text.index("| new |") < text.index("old b")  # in place, others kept
+    assert text.startswith("# Benchmarks\n\nheader\n")
