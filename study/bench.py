@@ -383,6 +383,9 @@ def main(argv: list[str] | None = None) -> int:
         help="run one section and replace it in results/bench.md (dated in its first line)",
     )
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    from study.parallel import worker_init
+
+    worker_init()  # one native thread, as in a study's workers
     note = (
         "Timings are measured on a shared machine: read ratios within one section, not absolute values "
         "across sections or runs.\n"

@@ -106,6 +106,9 @@ def _cmd_solve(args: argparse.Namespace) -> int:
         raise UsageError(str(exc.args[0]) if exc.args else "unknown key") from None
     except (ScenarioError, ValueError) as exc:
         raise UsageError(str(exc)) from None
+    from study.parallel import worker_init
+
+    worker_init()  # one native thread, as in a study's workers (docs/decisions.md: threads)
     rec = solve(
         scenario,
         solver=args.solver,
