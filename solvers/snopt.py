@@ -25,8 +25,11 @@ trace for SNOPT: ``iterations`` counts constraint evaluations with derivatives i
 
 from __future__ import annotations
 
+import re
+import tempfile
 import time
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -50,6 +53,27 @@ _NAMES = {
     "iterations": "Iterations limit",
     "max_wall_time": "Time limit",
 }
+
+
+_QUIET = ("Major print level", "Minor print level")  # the print file then holds only errors
+
+
+def workspace(n: int, m: int, nnz: int) -> tuple[int, int]:
+    """SNOPT's real and integer workspace (words) for ``n`` variables, ``m`` constraints and
+    ``nnz`` Jacobian nonzeros: several times SNOPT's own rule of thumb (500 + 200 (m + n)
+    reals, 500 + 100 (m + n) integers), plus room for the LU factors' fill-in, so that
+    ``lu1fac`` never runs out of storage. Drake passes them on only as ints."""
+    return 100_000 + 1000 * (m + n) + 40 * nnz, 100_000 + 500 * (m + n) + 40 * nnz
+
+
+def _diagnostics(print_file: Path) -> str:
+    """SNOPT's error lines from its print file (storage, LU and exit messages)."""
+    try:
+        text = print_file.read_text(errors="replace")
+    except OSError:
+        return ""
+    keep = [ln.strip() for ln in text.splitlines() if re.search(r"error|insufficient|increase|EXIT|lu1fac", ln, re.I)]
+    return " | ".join(dict.fromkeys(ln for ln in keep if ln))
 
 
 class _OutOfTime(Exception):
@@ -135,13 +159,26 @@ def solve(
     solver = SnoptSolver()
     if not solver.available():
         return SolverResult("skipped", "SNOPT not available in this Drake build", np.asarray(x0, float), np.nan, 0, 0.0)
+    nnz = int(F.jac_pattern.nnz()) if m else 0
+    rw, iw = workspace(n, m, nnz)
+    given = {_NAMES.get(k, k) for k in opts}
+    sizes = {"Total real workspace": rw, "Total integer workspace": iw}
+    opts |= {k: v for k, v in sizes.items() if k not in given}
+    folder = tempfile.TemporaryDirectory(prefix="pushstudy-snopt-")  # SNOPT's files go here, never to the cwd
+    print_file = Path(folder.name) / "snopt.out"
+    if "Print file" not in given:
+        opts |= {"Print file": str(print_file)} | {k: 0 for k in _QUIET if k not in given}
     for key, value in opts.items():
         prog.SetSolverOption(solver.solver_id(), _NAMES.get(key, key), value)
     build = time.perf_counter() - t0
     t1 = time.perf_counter()
     deadline[0] = t1 + float(opts["max_wall_time"])
     try:
-        res = solver.Solve(prog)
+        with folder:
+            try:
+                res = solver.Solve(prog)
+            finally:
+                diagnostics = _diagnostics(print_file)
     except RuntimeError as exc:
         if _OutOfTime.__name__ not in str(exc):
             raise
@@ -155,7 +192,7 @@ def solve(
             solve_time=time.perf_counter() - t1,
             build_time=build,
             evaluations=dict(F.counters),
-            message="stopped at the last point SNOPT evaluated",
+            message="stopped at the last point SNOPT evaluated" + (f"; SNOPT: {diagnostics}" if diagnostics else ""),
         )
     wall = time.perf_counter() - t1
     info = int(res.get_solver_details().info)
@@ -174,5 +211,6 @@ def solve(
         lam_g=lam_g,
         lam_x=lam_x,
         evaluations=dict(F.counters),
-        message="iterations = constraint evaluations with derivatives (Drake exposes no SNOPT iteration count)",
+        message="iterations = constraint evaluations with derivatives (Drake exposes no SNOPT iteration count)"
+        + (f"; SNOPT: {diagnostics}" if diagnostics else ""),
     )

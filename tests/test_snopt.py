@@ -65,3 +65,21 @@ def test_our_hermite_simpson_matches_drake_direct_collocation():
     assert a["cost"] == pytest.approx(b["cost"], rel=1e-8)
     np.testing.assert_allclose(a["X"], b["X"], atol=1e-8)
     np.testing.assert_allclose(a["U"], b["U"], atol=1e-7)
+
+
+def test_a_run_leaves_no_files_behind(tmp_path, monkeypatch):
+    # SNOPT writes fort.* files into the working directory unless its print file is placed
+    import tempfile
+    from pathlib import Path
+
+    from problems import build_pushing, load_scenario
+    from study.relaxation import relax
+
+    monkeypatch.chdir(tmp_path)
+    before = set(Path(tempfile.gettempdir()).glob("pushstudy-snopt-*"))
+    mpcc = build_pushing(load_scenario("seed"))
+    nlp = relax(mpcc, "scholtes")
+    res = get("snopt").solve(nlp, nlp.x0, np.r_[1e-2])
+    assert res.status == "converged"
+    assert list(tmp_path.iterdir()) == []
+    assert set(Path(tempfile.gettempdir()).glob("pushstudy-snopt-*")) == before
