@@ -16,6 +16,9 @@ import numpy as np
 from problems.mpcc import NLP
 
 STATUSES = ("converged", "max_iter", "timeout", "infeasible", "diverged", "error", "skipped")
+# what an adapter can say about an ``error``: its QP subproblem failed (with the QP's status in
+# ``raw_status``), or its linear algebra did (a singular KKT system, SNOPT's LU workspace)
+CAUSES = ("qp_failure", "linear_algebra")
 
 
 @dataclass
@@ -33,12 +36,15 @@ class SolverResult:
     lam_x: np.ndarray | None = None
     trace: list[dict[str, float]] = field(default_factory=list)  # per iteration: obj, inf_pr, inf_du
     evaluations: dict[str, int] = field(default_factory=dict)
-    message: str = ""
+    message: str = ""  # the backend's full final message (never cut)
     timings: dict[str, float] = field(default_factory=dict)  # s, where the backend reports a breakdown
+    cause: str = ""  # for a failure the adapter can explain: one of CAUSES
 
     def __post_init__(self) -> None:
         if self.status not in STATUSES:
             raise ValueError(f"status {self.status!r} is not one of {STATUSES}")
+        if self.cause and self.cause not in CAUSES:
+            raise ValueError(f"cause {self.cause!r} is not one of {CAUSES}")
 
 
 class Backend(Protocol):
@@ -78,11 +84,13 @@ class BackendInfo:
     check_options: Callable[[Mapping[str, Any]], None] = _any_options  # raises ValueError naming a bad key
 
 
-def failed(message: str, x0: np.ndarray, status: str = "error", raw: str = "exception") -> SolverResult:
-    """A result for a solve that raised or could not start."""
+def failed(message: str, x0: np.ndarray, status: str = "error", raw: str | None = None) -> SolverResult:
+    """A result for a solve that raised or could not start; ``raw`` defaults to the message's
+    last line (an exception's own words, not a bare "exception")."""
+    lines = [ln.strip() for ln in message.strip().splitlines() if ln.strip()]
     return SolverResult(
         status=status,
-        raw_status=raw,
+        raw_status=raw if raw is not None else (lines[-1] if lines else "exception without a message"),
         x=np.asarray(x0, float),
         objective=float("nan"),
         iterations=0,

@@ -10,6 +10,8 @@ indefinite (``convexify_strategy = "regularize"``), and its own l1 merit line se
 
 from __future__ import annotations
 
+import contextlib
+import io
 import re
 import time
 from collections.abc import Mapping
@@ -40,6 +42,20 @@ _STATUS = {
     "Search_Direction_Becomes_Too_Small": "error",
     "User_Requested_Stop": "timeout",
 }
+
+
+@contextlib.contextmanager
+def _quiet_stderr():
+    """Catch what CasADi writes to stderr while sqpmethod runs (its output goes through
+    Python's ``sys.stderr``): on a failed QP it prints the whole QP, tens of kB per failure.
+    Yields a one-element list that holds the number of characters discarded afterwards."""
+    dumped = [0]
+    sink = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(sink):
+            yield dumped
+    finally:
+        dumped[0] = len(sink.getvalue())
 
 
 def status_of(raw: str, success: bool) -> str:
@@ -134,19 +150,29 @@ def _make(qpsol: str):
         t1 = time.perf_counter()
         cb.deadline = t1 + wall
         try:
-            sol = solver(**args)
-        except RuntimeError as exc:  # a QP failure inside sqpmethod
+            with _quiet_stderr() as dumped:
+                sol = solver(**args)
+        except RuntimeError as exc:  # the QP solver failed and sqpmethod raised
+            text = str(exc) + (
+                f"\n(CasADi printed the failing QP's data, {dumped[0]} characters, to stderr; not kept)" if dumped[0] else ""
+            )
+            qp = re.findall(r"for '\w+' \[(\w+)\]", text)
             return SolverResult(
                 "error",
-                f"exception: {exc}"[:200],
+                f"qp_failure: {qp[-1] if qp else qpsol} ({text.strip().splitlines()[-1].split(': ', 1)[-1]})",
                 np.asarray(x0, float),
                 float("nan"),
                 0,
                 time.perf_counter() - t1,
                 build,
+                message=text,
+                cause="qp_failure",
             )
         dt = time.perf_counter() - t1
-        st = solver.stats()
+        try:
+            st = solver.stats()
+        except RuntimeError as exc:  # qrqp's stats can throw after a failed QP
+            st = {"return_status": f"stats unavailable: {str(exc).strip().splitlines()[-1]}", "success": False}
         raw = str(st.get("return_status", "unknown"))
         status = status_of(raw, bool(st.get("success")))
         it = st.get("iterations", {})

@@ -41,6 +41,9 @@ _STATUS = {
 }
 
 
+_LINEAR_ALGEBRA = ("Error_In_Step_Computation", "Insufficient_Memory")  # the KKT system could not be solved
+
+
 def status_of(raw: str) -> str:
     """Ipopt's ``return_status`` (its ApplicationReturnStatus names) to the normalised statuses;
     anything not listed (step failures, invalid numbers, exceptions) is ``error``."""
@@ -125,6 +128,7 @@ def solve(
     evals = {k.removeprefix("n_call_nlp_"): int(v) for k, v in st.items() if k.startswith("n_call_nlp_")}
     return SolverResult(
         status=status_of(raw),
+        cause="linear_algebra" if raw in _LINEAR_ALGEBRA else "",
         raw_status=raw,
         x=np.asarray(sol["x"], float).ravel(),
         objective=float(sol["f"]),

@@ -80,6 +80,11 @@ class _OutOfTime(Exception):
     """Raised from a user function once ``max_wall_time`` has passed; Drake ends the solve."""
 
 
+def cause_of(info: int) -> str:
+    """SNOPT's numerical difficulties (41-45) and storage limits (81-84) are linear algebra."""
+    return "linear_algebra" if 41 <= info <= 45 or 81 <= info <= 84 else ""
+
+
 def status_of(info: int) -> str:
     """SNOPT 7 info codes (User's Guide, section 8.6) to the normalised statuses."""
     if info in (1, 2, 3):  # optimal; feasible point (no objective); requested accuracy not quite achieved
@@ -203,6 +208,7 @@ def solve(
     return SolverResult(
         status=status_of(info),
         raw_status=f"SNOPT info {info}",
+        cause=cause_of(info),
         x=xs,
         objective=float(F.objective(xs, p)),
         iterations=calls["jac"],

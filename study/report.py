@@ -86,11 +86,12 @@ def _findings(df: pd.DataFrame, by_solver: pd.DataFrame, by_sched: pd.DataFrame)
             sub = d[d.solver == r.solver]
             bad = sub[~sub.success]
             if len(bad):
-                st = bad.status.value_counts().to_dict()
+                causes = bad.category.value_counts()
                 checks = pd.Series(",".join(bad.failed_checks.fillna("")).split(",")).replace("", np.nan).dropna()
                 top = checks.value_counts().head(3).to_dict()
                 out.append(
-                    f"- {r.solver}: {int(r.succeeded)}/{int(r.runs)} valid; failures by status {st}"
+                    f"- {r.solver}: {int(r.succeeded)}/{int(r.runs)} valid; dominant cause of failure "
+                    f"**{causes.index[0]}** ({int(causes.iloc[0])} of {len(bad)}; all: {causes.to_dict()})"
                     + (f"; most failed checks {top}" if top else "")
                     + "."
                 )
@@ -134,6 +135,7 @@ def write_report(out: Path, with_animation: bool = True) -> Path:
             out / "iterations.parquet", index=False
         )
     by_solver = tables.summary(df, ["solver"])
+    fails = tables.failure_table(df)
     by_sched = tables.summary(df, ["solver", "schedule"])
     by_tr = tables.summary(df, ["solver", "transcription"])
     by_sc = tables.summary(df, ["scenario", "solver"])
@@ -142,6 +144,7 @@ def write_report(out: Path, with_animation: bool = True) -> Path:
         ("solver_schedule", by_sched),
         ("transcription", by_tr),
         ("scenario", by_sc),
+        ("failures", fails),
     ):
         atomic_write(out / f"summary_{name}.csv", t.to_csv(index=False).encode())
     fig = out / "figures"
@@ -222,6 +225,12 @@ def write_report(out: Path, with_animation: bool = True) -> Path:
         "## Backends",
         "",
         tables.markdown(by_solver),
+        "## Failures by cause",
+        "",
+        "Runs that did not validate, by backend and cause (`study/failures.py`: the outcome of the "
+        "last solve each run tried).",
+        "",
+        tables.markdown(fails) if not fails.empty else "No failed run.\n",
         "## Backend x schedule",
         "",
         tables.markdown(by_sched),
@@ -258,6 +267,7 @@ def write_report(out: Path, with_animation: bool = True) -> Path:
                     "solver",
                     "schedule",
                     "status",
+                    "category",
                     "success",
                     "faithful",
                     "iterations",

@@ -33,6 +33,7 @@ from multiprocessing import connection as mp_connection
 from pathlib import Path
 from typing import Any
 
+from study import failures
 from study.config import RunSpec, StudyConfig, expand
 from study.io import atomic_write, jsonable
 
@@ -102,13 +103,18 @@ def execute(spec: dict[str, Any]) -> dict[str, Any]:
     except Exception as exc:  # a bug outside the backend: still a row
         return base | {
             "status": "error",
-            "raw_status": f"{type(exc).__name__}: {exc}"[:500],
+            "raw_status": f"{type(exc).__name__}: {exc}",
             "success": False,
             "traceback": traceback.format_exc(limit=5),
             "wall_time": time.perf_counter() - t0,
         }
+    return base | record_of(rec)
+
+
+def record_of(rec) -> dict[str, Any]:
+    """The stored fields of a :class:`study.api.RunRecord` (without key and configuration)."""
     m = rec.metrics
-    return base | {
+    return {
         "status": rec.status,
         "raw_status": rec.raw_status,
         "success": rec.success,
@@ -195,6 +201,8 @@ class Store:
             return None
 
     def save(self, rec: dict[str, Any]) -> None:
+        """Write a record, with its failure category and the full message of its last solve."""
+        rec = rec | {"category": failures.category(rec), "message": failures.message(rec)}
         atomic_write(self.path(rec["key"]), json.dumps(jsonable(rec)).encode())
 
     def records(self, keys: list[str] | None = None) -> list[dict[str, Any]]:

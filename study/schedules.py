@@ -115,6 +115,8 @@ class Stage:
     constraint_violation: float  # of the MPCC's own rows and bounds
     complementarity: float  # max_i min(|G_i|, |H_i|) plus sign violation
     accepted: bool = True
+    message: str = ""  # the backend's full final message
+    cause: str = ""  # the adapter's explanation of an error (solvers.base.CAUSES)
 
 
 @dataclass
@@ -210,6 +212,8 @@ def run(
             mpcc.constraint_violation(xb) if np.all(np.isfinite(xb)) else math.inf,
             _residual(mpcc, xb) if np.all(np.isfinite(xb)) else math.inf,
             accepted=good,
+            message=res.message,
+            cause=res.cause,
         )
         out.stages.append(stage)
         out.trace += [t | {"stage": index} for t in res.trace]
@@ -299,6 +303,8 @@ def _polish(mpcc: MPCC, backend, out: ScheduleRun, options, accept) -> None:
             mpcc.constraint_violation(res.x) if finite else math.inf,
             _residual(mpcc, res.x) if finite else math.inf,
             accepted=ok,
+            message=res.message,
+            cause=res.cause,
         )
     )
     out.trace += [t | {"stage": len(out.stages) - 1} for t in res.trace]

@@ -3,7 +3,8 @@
 ``runs``: one row per run (configuration columns, normalised status, validated success,
 objective, iterations, function evaluations, build/solve/wall time, residuals, penetration,
 goal error, plan fidelity). ``stages``: one row per relaxation stage. ``iterations``: one
-row per solver iteration (whatever trace the backend reports).
+row per solver iteration (whatever trace the backend reports). ``failures``: backend x
+failure category (:mod:`study.failures`).
 
 Summary statistics: success rate, and the shifted geometric mean of wall time
 ``sgm(t) = exp(mean(log(t + s))) - s`` (shift ``s`` = :data:`SGM_SHIFT` s), where a failed
@@ -17,6 +18,8 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+
+from study import failures
 
 SGM_SHIFT = 1.0  # s
 
@@ -43,6 +46,7 @@ def runs_table(records: list[dict[str, Any]]) -> pd.DataFrame:
                 "repetition": c["repetition"],
                 "time_limit": c["time_limit"],
                 "status": r["status"],
+                "category": r["category"] if "category" in r else failures.category(r),
                 "raw_status": r.get("raw_status", ""),
                 "success": bool(r.get("success", False)),
                 "faithful": m.get("faithful"),
@@ -71,6 +75,16 @@ def runs_table(records: list[dict[str, Any]]) -> pd.DataFrame:
     if len(df):
         df = df.sort_values(CONFIG_COLUMNS, na_position="last").reset_index(drop=True)
     return df
+
+
+def failure_table(df: pd.DataFrame) -> pd.DataFrame:
+    """Backend x failure category: how many runs failed for each cause (``study.failures``)."""
+    bad = df[(~df.success) & (df.category != "")]
+    if bad.empty:
+        return pd.DataFrame()
+    order = [c for c in failures.CATEGORIES if c in set(bad.category)]
+    t = pd.crosstab(bad.solver, bad.category).reindex(columns=order, fill_value=0)
+    return t.assign(failed=t.sum(axis=1)).reset_index()
 
 
 def stages_table(records: list[dict[str, Any]]) -> pd.DataFrame:

@@ -119,6 +119,7 @@ def test_hanging_and_crashing_backends_become_rows(tmp_path, constructed_backend
     assert recs["hang"]["status"] == "timeout" and "killed at the hard limit 4.5 s" in recs["hang"]["raw_status"]
     assert recs["hang"]["wall_time"] >= 1.25 * 2.0 + 2.0  # not killed before HARD_FACTOR * limit + HARD_GRACE
     assert recs["crash"]["status"] == "error" and "exit -11" in recs["crash"]["raw_status"]
+    assert (recs["hang"]["category"], recs["crash"]["category"], recs["ipopt"]["category"]) == ("timeout", "error", "")
     assert recs["ipopt"]["success"]
 
 

@@ -25,6 +25,15 @@ from solvers.sqp.method import DEFAULTS, kkt_residuals, sqp
 _STATUS = {"converged": "converged", "max_iter": "max_iter", "timeout": "timeout", "error": "error"}
 
 
+def cause_of(raw_status: str) -> str:
+    """The failure cause of one of the method's ``raw_status`` texts (``solvers.base.CAUSES``)."""
+    if raw_status.startswith("QP subproblem"):
+        return "qp_failure"
+    if raw_status.startswith("convexification failed"):
+        return "linear_algebra"
+    return ""
+
+
 def check_options(options: Mapping[str, Any]) -> None:
     check_keys(options, COMMON_OPTIONS | set(DEFAULTS), "sqp")
 
@@ -53,6 +62,7 @@ def solve(
         trace=out["trace"],
         evaluations=dict(nlp.functions.counters),
         timings=out["timings"],
+        cause=cause_of(out["raw_status"]) if out["status"] == "error" else "",
     )
 
 
