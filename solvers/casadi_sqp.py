@@ -154,7 +154,9 @@ def _make(qpsol: str):
                 sol = solver(**args)
         except RuntimeError as exc:  # the QP solver failed and sqpmethod raised
             text = str(exc) + (
-                f"\n(CasADi printed the failing QP's data, {dumped[0]} characters, to stderr; not kept)" if dumped[0] else ""
+                f"\n(CasADi printed the failing QP's data, {dumped[0]} characters, to stderr; not kept)"
+                if dumped[0]
+                else ""
             )
             qp = re.findall(r"for '\w+' \[(\w+)\]", text)
             return SolverResult(
