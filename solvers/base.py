@@ -71,8 +71,9 @@ def _any_options(options: Mapping[str, Any]) -> None:
     """For backends that declare no option set."""
 
 
-# options every adapter accepts: ``max_wall_time`` (s, set by schedules) and ``warm_start_duals``
-COMMON_OPTIONS = frozenset({"max_wall_time", "warm_start_duals"})
+# options every adapter accepts: ``max_cpu_time`` (CPU seconds of the solving process, set by
+# schedules; a study's limits count CPU time, so a verdict does not depend on the machine's load) and ``warm_start_duals``
+COMMON_OPTIONS = frozenset({"max_cpu_time", "warm_start_duals"})
 
 
 @dataclass(frozen=True)

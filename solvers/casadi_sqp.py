@@ -2,7 +2,7 @@
 
 Two registered variants differ in the QP solver: ``casadi-sqp`` (``qpsol="osqp"``) and
 ``casadi-sqp-qrqp`` (``qpsol="qrqp"``, CasADi's active-set QP). Options (with defaults):
-``max_iter`` 1000, ``tol_pr`` 1e-8, ``tol_du`` 1e-6, ``max_wall_time`` (s) 600 (checked from the
+``max_iter`` 1000, ``tol_pr`` 1e-8, ``tol_du`` 1e-6, ``max_cpu_time`` (s) 600 (checked from the
 iteration callback: sqpmethod has no time limit of its own), ``qpsol_options``; other keys go
 to sqpmethod as they are. sqpmethod uses the exact Hessian, regularised by CasADi when
 indefinite (``convexify_strategy = "regularize"``), and its own l1 merit line search.
@@ -27,7 +27,7 @@ DEFAULTS: dict[str, Any] = {
     "max_iter": 1000,
     "tol_pr": 1e-8,
     "tol_du": 1e-6,
-    "max_wall_time": 600.0,
+    "max_cpu_time": 600.0,
     "convexify_strategy": "regularize",  # OSQP needs a convex QP
 }
 _QP_DEFAULTS = {
@@ -60,7 +60,7 @@ def _quiet_stderr():
 
 def status_of(raw: str, success: bool) -> str:
     """sqpmethod's ``return_status`` to the normalised statuses (``User_Requested_Stop`` is the
-    adapter's own wall-time callback); an unlisted status is ``converged`` only if CasADi's
+    adapter's own CPU-time callback); an unlisted status is ``converged`` only if CasADi's
     ``success`` flag says so."""
     return _STATUS.get(raw, "converged" if success else "error")
 
@@ -72,7 +72,7 @@ def check_options(options: Mapping[str, Any]) -> None:
 
 
 class _Deadline(ca.Callback):
-    """An iteration callback that asks sqpmethod to stop once the wall-time limit has passed."""
+    """An iteration callback that asks sqpmethod to stop once the CPU-time limit has passed."""
 
     def __init__(self, name: str, nx: int, ng: int, np_: int) -> None:
         ca.Callback.__init__(self)
@@ -105,7 +105,7 @@ class _Deadline(ca.Callback):
         return ca.Sparsity(0, 0)
 
     def eval(self, arg):
-        return [1 if time.perf_counter() > self.deadline else 0]
+        return [1 if time.process_time() > self.deadline else 0]
 
 
 def _make(qpsol: str):
@@ -119,7 +119,7 @@ def _make(qpsol: str):
         options: Mapping[str, Any] | None = None,
     ) -> SolverResult:
         opts = DEFAULTS | {k: v for k, v in dict(options or {}).items() if k != "warm_start_duals"}
-        wall = float(opts.pop("max_wall_time"))
+        cpu = float(opts.pop("max_cpu_time"))  # CPU s of this process, checked by the callback
         key = ("casadi-sqp", qpsol, tuple(sorted((k, repr(v)) for k, v in opts.items())))
         t0 = time.perf_counter()
         if key not in nlp.cache:
@@ -148,7 +148,7 @@ def _make(qpsol: str):
         if lam_x0 is not None:
             args["lam_x0"] = lam_x0
         t1 = time.perf_counter()
-        cb.deadline = t1 + wall
+        cb.deadline = time.process_time() + cpu
         try:
             with _quiet_stderr() as dumped:
                 sol = solver(**args)

@@ -1,6 +1,6 @@
 """Ipopt (interior point) through CasADi's ``nlpsol``: a translation of the NLP, nothing more.
 
-Options (with defaults): ``max_iter`` 3000 (per stage), ``tol`` 1e-8, ``max_wall_time`` (s) 600,
+Options (with defaults): ``max_iter`` 3000 (per stage), ``tol`` 1e-8, ``max_cpu_time`` (s) 600,
 ``print_level`` 0, ``linear_solver`` "mumps", ``mu_strategy`` "adaptive",
 ``warm_start_duals`` True (use the multipliers passed in), and any other key is passed to
 Ipopt as is.
@@ -22,7 +22,7 @@ from solvers.base import COMMON_OPTIONS, SolverResult
 DEFAULTS: dict[str, Any] = {
     "max_iter": 3000,
     "tol": 1e-8,
-    "max_wall_time": 600.0,
+    "max_cpu_time": 600.0,
     "print_level": 0,
     "linear_solver": "mumps",
     "mu_strategy": "adaptive",

@@ -4,7 +4,7 @@ Translation: variable bounds -> ``bounds``; each constraint row ``lbg <= g <= ub
 equality when ``lbg == ubg``, else one-sided inequalities ``g - lbg >= 0`` and
 ``ubg - g >= 0`` for the finite sides (see :func:`constraint_rows`). Jacobians are densified
 only here, at the boundary. Options (defaults): ``max_iter`` 500, ``ftol`` 1e-10,
-``max_wall_time`` 600 s (SLSQP has none: the callback stops it and the result says
+``max_cpu_time`` 600 s (SLSQP has none: the callback stops it and the result says
 ``timeout``), ``derivatives`` "exact" (CasADi) or "finite-difference" (scipy's own),
 ``max_variables`` 2000 (larger NLPs are ``skipped``: SLSQP's dense QP is O(n^3) and runs out
 of memory long before Ipopt would).
@@ -25,7 +25,7 @@ from solvers.base import COMMON_OPTIONS, SolverResult, check_keys
 DEFAULTS: dict[str, Any] = {
     "max_iter": 500,
     "ftol": 1e-10,
-    "max_wall_time": 600.0,
+    "max_cpu_time": 600.0,
     "derivatives": "exact",
     "max_variables": 2000,
 }
@@ -125,14 +125,14 @@ def solve(
             c["jac"] = lambda x: sign[:, None] * jac(x)[rows]
         cons.append(c)
     trace: list[dict[str, float]] = []
-    deadline = t0 + float(opts["max_wall_time"])
+    deadline = time.process_time() + float(opts["max_cpu_time"])  # CPU s of this process
 
     def callback(xk):
         gv = g(xk)
         viol = max(np.max(np.maximum(nlp.lbg - gv, 0), initial=0.0), np.max(np.maximum(gv - nlp.ubg, 0), initial=0.0))
         trace.append({"obj": F.objective(xk, p), "inf_pr": float(viol)})
         cache["last"] = xk.copy()
-        if time.perf_counter() > deadline:
+        if time.process_time() > deadline:
             raise _Timeout
 
     bounds = [(lo if np.isfinite(lo) else None, hi if np.isfinite(hi) else None) for lo, hi in zip(nlp.lbx, nlp.ubx)]
@@ -152,7 +152,7 @@ def solve(
         x = cache["last"]
         return SolverResult(
             "timeout",
-            "wall-time limit",
+            "CPU-time limit",
             x,
             F.objective(x, p),
             len(trace),

@@ -12,10 +12,10 @@ Variable bounds are one bounding-box constraint. Options (SNOPT's names, with de
 ``minor_feasibility``          1e-8      "Minor feasibility tolerance"
 ``major_iterations``           3000      "Major iterations limit"
 ``iterations``                 200000    "Iterations limit" (minor, total)
-``max_wall_time``              600 s     "Time limit" (see below)
+``max_cpu_time``              600 s     "Time limit" (see below)
 =============================  ========  =====================================
 
-Drake's SNOPT ignores "Time limit" (docs/decisions.md), so the adapter enforces ``max_wall_time`` itself: the first cost or constraint
+Drake's SNOPT ignores "Time limit" (docs/decisions.md), so the adapter enforces ``max_cpu_time`` itself: the first cost or constraint
 evaluation past it ends the solve with status ``timeout`` at the last evaluated point.
 Any other key is passed to SNOPT as an option name. SNOPT's ``info`` code is mapped to
 the normalised statuses and kept as the raw status. Drake reports no iteration count or
@@ -43,7 +43,7 @@ DEFAULTS: dict[str, Any] = {
     "minor_feasibility": 1e-8,
     "major_iterations": 3000,
     "iterations": 200000,
-    "max_wall_time": 600.0,
+    "max_cpu_time": 600.0,
 }
 _NAMES = {
     "major_feasibility": "Major feasibility tolerance",
@@ -51,7 +51,7 @@ _NAMES = {
     "minor_feasibility": "Minor feasibility tolerance",
     "major_iterations": "Major iterations limit",
     "iterations": "Iterations limit",
-    "max_wall_time": "Time limit",
+    "max_cpu_time": "Time limit",
 }
 
 
@@ -77,7 +77,7 @@ def _diagnostics(print_file: Path) -> str:
 
 
 class _OutOfTime(Exception):
-    """Raised from a user function once ``max_wall_time`` has passed; Drake ends the solve."""
+    """Raised from a user function once ``max_cpu_time`` has passed; Drake ends the solve."""
 
 
 def cause_of(info: int) -> str:
@@ -131,7 +131,7 @@ def solve(
     def on_time(v) -> None:
         """Drake's SNOPT ignores "Time limit": the limit is enforced here, at every evaluation."""
         last["x"] = np.array(v, float).ravel()
-        if time.perf_counter() > deadline[0]:
+        if time.process_time() > deadline[0]:
             raise _OutOfTime
 
     def cost(z):
@@ -177,7 +177,7 @@ def solve(
         prog.SetSolverOption(solver.solver_id(), _NAMES.get(key, key), value)
     build = time.perf_counter() - t0
     t1 = time.perf_counter()
-    deadline[0] = t1 + float(opts["max_wall_time"])
+    deadline[0] = time.process_time() + float(opts["max_cpu_time"])
     try:
         with folder:
             try:
@@ -190,7 +190,7 @@ def solve(
         xs = last["x"]
         return SolverResult(
             status="timeout",
-            raw_status="wall-time limit (enforced by the adapter)",
+            raw_status="CPU-time limit (enforced by the adapter)",
             x=xs,
             objective=float(F.objective(xs, p)),
             iterations=calls["jac"],

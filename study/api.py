@@ -41,6 +41,7 @@ class RunRecord:
     evaluations: dict[str, int] = field(default_factory=dict)
     config: dict[str, Any] = field(default_factory=dict)
     mpcc: MPCC | None = field(default=None, repr=False)
+    cpu_time: float = float("nan")  # s of this process's CPU time for the whole call (what time_limit counts)
 
     def summary(self) -> str:
         verdict = "SUCCESS" if self.success else "FAILED"
@@ -76,17 +77,19 @@ def solve(
 ) -> RunRecord:
     """Solve an MPCC or a pushing scenario (name, path or Scenario) and validate the result.
 
+    ``time_limit`` counts the CPU seconds of this process (so that a verdict does not depend
+    on the machine's load); ``wall_time`` is recorded beside it.
     ``x0`` (one value per MPCC variable) replaces the problem's own start point.
     ``refinement`` (collocation only; default on there, ``Refinement()``) bisects the mesh
     intervals whose force replay drifts and re-solves from the interpolated plan
     (:mod:`study.refine`) until the plan is faithful; ``False`` solves on the given mesh only.
     """
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     sch = schedule_from(schedule)
     config: dict[str, Any] = {"solver": solver, "schedule": sch.to_dict(), "options": dict(options or {})}
 
     def remaining() -> float | None:
-        return None if time_limit is None else time_limit - (time.perf_counter() - t0)
+        return None if time_limit is None else time_limit - (time.process_time() - cpu0)
 
     runs: list[tuple[int, ScheduleRun]] = []
 
@@ -208,6 +211,7 @@ def solve(
         evaluations={k: sum(r.evaluations.get(k, 0) for _, r in runs) for k in res.evaluations},
         config=config,
         mpcc=mpcc,
+        cpu_time=time.process_time() - cpu0,
     )
 
 

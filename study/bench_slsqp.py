@@ -67,7 +67,7 @@ def _case(solver: str, knots: int, derivatives: str, max_iter: int) -> dict:
     build = time.perf_counter() - t0
     sampler = _RssSampler()
     if solver == "slsqp":
-        opts = {"derivatives": derivatives, "max_iter": max_iter, "max_variables": 10**6, "max_wall_time": 900}
+        opts = {"derivatives": derivatives, "max_iter": max_iter, "max_variables": 10**6, "max_cpu_time": 900}
     else:
         opts = {"max_iter": max_iter}
     with sampler:

@@ -121,7 +121,7 @@ def _iteration_case(knots: int, iters: int, variant: str = "default") -> dict:
     nlp = relax(mpcc, "scholtes")
     nlp.functions  # noqa: B018 - compile outside the timing
     build = time.perf_counter() - t0
-    opts = {"max_iter": iters, "max_wall_time": 900} | SCALING_VARIANTS[variant]
+    opts = {"max_iter": iters, "max_cpu_time": 900} | SCALING_VARIANTS[variant]
     out = sqp(nlp, nlp.x0, np.r_[mpcc.p_value, 1e-2], options=opts)
     t = out["timings"]
     it = max(out["iterations"], 1)

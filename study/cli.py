@@ -47,7 +47,7 @@ def _parser() -> argparse.ArgumentParser:
         "--time-limit",
         type=float,
         default=SOLVE_TIME_LIMIT,
-        help=f"s for the whole solve (default {SOLVE_TIME_LIMIT:g})",
+        help=f"CPU seconds for the whole solve (default {SOLVE_TIME_LIMIT:g})",
     )
     s.add_argument("--no-refine", action="store_true", help="collocation: keep the given mesh (no mesh refinement)")
     s.add_argument(

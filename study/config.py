@@ -5,7 +5,7 @@ A study file (``study/configs/*.toml``)::
     name = "default"
     description = "..."
     repetitions = 1            # each cell run this many times (timing statistics)
-    time_limit = 60.0          # s per run (hard: the worker process is killed)
+    time_limit = 60.0          # CPU s per run (the worker is killed at 3 x + 60 s of wall time)
 
     [[grid]]                   # one or more grids; the study is their union
     label = "schedules"

@@ -1,9 +1,12 @@
-"""Run a study: every cell in an isolated worker process with a hard wall-time limit.
+"""Run a study: every cell in an isolated worker process, its limit counted in CPU time, with a
+generous wall-time backstop.
 
 * Isolation. Each run executes in a child process (forked from the local runner, or a fresh
   ``python -m study.runner`` subprocess under Dask). The child has the spec's ``time_limit``
-  as a soft limit (no stage starts after it, backends get the remaining time); the parent
-  kills it at ``hard_limit(spec) = 1.25 time_limit + 15 s``. A killed child is a ``timeout``
+  in CPU seconds of its own process (no stage starts after it, backends get the remaining
+  CPU time), so a verdict does not depend on what else the machine runs; the parent kills it
+  at a wall time of ``hard_limit(spec) = 3 time_limit + 60 s``, a backstop against hangs that
+  leaves room for a loaded machine. A killed child is a ``timeout``
   row, a child that dies (exception outside the solve, segfault, out of memory) an
   ``error`` row with its exit code: the study goes on.
 * Storage. Each finished run is written at once to ``OUT/runs/<key>.json`` (atomic rename),
@@ -37,7 +40,7 @@ from study import failures
 from study.config import RunSpec, StudyConfig, expand
 from study.io import atomic_write, jsonable
 
-HARD_FACTOR, HARD_GRACE = 1.25, 15.0  # hard limit = HARD_FACTOR * time_limit + HARD_GRACE (s)
+HARD_FACTOR, HARD_GRACE = 3.0, 60.0  # wall-time backstop = HARD_FACTOR * time_limit + HARD_GRACE (s)
 
 
 def hard_limit(spec: RunSpec | dict) -> float:
@@ -124,6 +127,7 @@ def record_of(rec) -> dict[str, Any]:
         "build_time": rec.build_time,
         "solve_time": rec.solve_time,
         "wall_time": rec.wall_time,
+        "cpu_time": rec.cpu_time,
         "evaluations": rec.evaluations,
         "metrics": {k: v for k, v in m.items() if k not in ("replay",)},
         "stages": rec.stages,

@@ -159,13 +159,13 @@ def run(
 ) -> ScheduleRun:
     """Solve ``mpcc`` with backend ``solver`` under ``schedule``; never raises for solver failures.
 
-    ``time_limit`` (s) bounds the whole run: no stage starts after it, and each stage gets
-    the remaining time as the backend's ``max_wall_time``.
+    ``time_limit`` (CPU seconds of this process) bounds the whole run: no stage starts after it, and each stage gets
+    the remaining time as the backend's ``max_cpu_time``.
     """
-    t_start = time.perf_counter()
+    t_start = time.process_time()
 
-    def remaining() -> float:  # s left of time_limit
-        return time_limit - (time.perf_counter() - t_start)
+    def remaining() -> float:  # CPU s left of time_limit
+        return time_limit - (time.process_time() - t_start)
 
     sch = schedule_from(schedule)
     backend = get_backend(solver)
@@ -186,7 +186,7 @@ def run(
             if left <= 0:
                 out.status = "timeout" if last_good is None else out.status
                 break
-            options = dict(options or {}) | {"max_wall_time": left}
+            options = dict(options or {}) | {"max_cpu_time": left}
         p = np.r_[mpcc.p_value, sigma]
         try:
             res = backend.solve(nlp, x, p, lam_x0=lam_x, lam_g0=lam_g, options=options)
@@ -234,7 +234,7 @@ def run(
                     mpcc,
                     backend,
                     out,
-                    options if left is None else dict(options or {}) | {"max_wall_time": left},
+                    options if left is None else dict(options or {}) | {"max_cpu_time": left},
                     accept,
                 )
                 if out.polished:
@@ -251,7 +251,7 @@ def run(
         left = None if time_limit is None else remaining()
         if left is None or left > 0:  # the polish gets what is left of the time limit, no more
             _polish(
-                mpcc, backend, out, options if left is None else dict(options or {}) | {"max_wall_time": left}, accept
+                mpcc, backend, out, options if left is None else dict(options or {}) | {"max_cpu_time": left}, accept
             )
     return out
 
@@ -269,7 +269,7 @@ def polish_from(
     such as a plan interpolated onto a finer mesh."""
     x0 = np.asarray(x0, float).ravel()
     out = ScheduleRun(x=x0, status="error", raw_status="not run", objective=float("nan"))
-    opts = dict(options or {}) | ({} if time_limit is None else {"max_wall_time": max(time_limit, 1e-3)})
+    opts = dict(options or {}) | ({} if time_limit is None else {"max_cpu_time": max(time_limit, 1e-3)})
     _polish(mpcc, get_backend(solver), out, opts, accept)
     if out.polished:
         out.status = out.stages[-1].status

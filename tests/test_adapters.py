@@ -21,7 +21,7 @@ HS71_F = 17.0140173
 @pytest.mark.parametrize("name", solvers.available())
 def test_each_backend_reaches_the_hs71_optimum_from_its_standard_start(name):
     nlp = hs71()
-    res = solvers.get(name).solve(nlp, nlp.x0, nlp.p_value, options={"max_wall_time": 60.0})
+    res = solvers.get(name).solve(nlp, nlp.x0, nlp.p_value, options={"max_cpu_time": 60.0})
     assert res.status == "converged", res.raw_status
     np.testing.assert_allclose(res.x, HS71_X, atol=2e-4)
     f = float(ca.Function("f", [nlp.x], [nlp.f])(res.x))

@@ -200,7 +200,7 @@ def test_totals_count_results_per_backend_and_schedule():
 
 
 def test_polish_gets_only_what_is_left_of_the_time_limit():
-    """The polish's ``max_wall_time`` is the time left when it starts, not the last stage's budget;
+    """The polish's ``max_cpu_time`` is the time left when it starts, not the last stage's budget;
     with nothing left it is not run at all."""
     import time
 
@@ -210,11 +210,13 @@ def test_polish_gets_only_what_is_left_of_the_time_limit():
     budgets: list[tuple[str, float]] = []
 
     def slow(nlp, x0, p, **kw):
-        budgets.append((nlp.meta.get("scheme", ""), float(kw["options"]["max_wall_time"])))
-        time.sleep(0.3)
+        budgets.append((nlp.meta.get("scheme", ""), float(kw["options"]["max_cpu_time"])))
+        t0 = time.process_time()
+        while time.process_time() - t0 < 0.3:  # the limits count CPU time: burn it
+            pass
         return ipopt.solve(nlp, x0, p, **kw)
 
-    solvers.REGISTRY["slow"] = BackendInfo("slow", slow, "test: 0.3 s per solve", True)
+    solvers.REGISTRY["slow"] = BackendInfo("slow", slow, "test: 0.3 CPU s per solve", True)
     try:
         mpcc = PROBLEMS["kth3"]()
         out = run(mpcc, "slow", {"scheme": "scholtes", "max_stages": 1}, time_limit=5.0)

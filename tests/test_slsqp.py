@@ -92,11 +92,11 @@ def test_seed_scenario_result_is_what_the_validator_says():
     assert rec.stages[0]["raw_status"]  # SLSQP's own exit mode is kept
 
 
-def test_wall_time_limit_ends_as_timeout():
+def test_cpu_time_limit_ends_as_timeout():
     from problems import build_pushing, load_scenario
     from study.relaxation import relax
 
     mpcc = build_pushing(load_scenario("seed"))
     nlp = relax(mpcc, "scholtes")
-    res = get("slsqp").solve(nlp, nlp.x0, np.r_[mpcc.p_value, 1e-2], options={"max_wall_time": 0.2})
+    res = get("slsqp").solve(nlp, nlp.x0, np.r_[mpcc.p_value, 1e-2], options={"max_cpu_time": 0.2})
     assert res.status == "timeout" and res.iterations >= 1 and np.all(np.isfinite(res.x))

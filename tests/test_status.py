@@ -1,5 +1,5 @@
 """Each backend's status mapping, by forcing each failure: a tiny iteration limit, an
-infeasible problem, a wall-time limit. The statuses are those of ``solvers.base.STATUSES``."""
+infeasible problem, a CPU-time limit. The statuses are those of ``solvers.base.STATUSES``."""
 
 from __future__ import annotations
 
@@ -48,14 +48,33 @@ def test_an_iteration_limit_is_reported_as_max_iter(name):
 @pytest.mark.parametrize("name", solvers.available())
 def test_an_infeasible_problem_is_never_converged(name):
     nlp = infeasible()
-    res = solvers.get(name).solve(nlp, nlp.x0, nlp.p_value, options={"max_wall_time": 30.0})
+    res = solvers.get(name).solve(nlp, nlp.x0, nlp.p_value, options={"max_cpu_time": 30.0})
     assert res.status != "converged", res.raw_status
     assert res.status in ("infeasible", "error", "max_iter", "diverged"), res.raw_status
     assert nlp.constraint_violation(res.x) > 0.1  # and the point says so
 
 
 @pytest.mark.parametrize("name", solvers.available())
-def test_a_wall_time_limit_is_reported_as_timeout(name):
+def test_a_cpu_time_limit_is_reported_as_timeout(name):
     nlp = rosenbrock(200)
-    res = solvers.get(name).solve(nlp, nlp.x0, nlp.p_value, options={"max_wall_time": 1e-6})
+    res = solvers.get(name).solve(nlp, nlp.x0, nlp.p_value, options={"max_cpu_time": 1e-6})
     assert res.status == "timeout", (res.status, res.raw_status)
+
+
+def test_a_schedule_counts_cpu_time_not_waiting(monkeypatch):
+    # a backend that waits 0.3 s per stage without computing: under a 0.5 s limit counted in
+    # CPU seconds every stage runs; counted in wall time, the second would be the last
+    import time
+
+    from problems.macmpec import PROBLEMS
+    from solvers.base import BackendInfo, SolverResult
+    from study.schedules import Schedule, run
+
+    def waiting(nlp, x0, p, **kw):
+        time.sleep(0.3)
+        return SolverResult("converged", "ok", np.asarray(x0, float), 0.0, 1, 0.3)
+
+    monkeypatch.setitem(solvers.REGISTRY, "waiting", BackendInfo("waiting", waiting, "test: sleeps", False))
+    mpcc = PROBLEMS["bard1"]()
+    res = run(mpcc, "waiting", Schedule(max_stages=5, comp_tol=1e-300, polish=False), time_limit=0.5)
+    assert len(res.stages) == 5

@@ -109,15 +109,15 @@ def constructed_backends(monkeypatch):
 
 @pytest.mark.slow
 def test_hanging_and_crashing_backends_become_rows(tmp_path, constructed_backends):
-    # the hang never returns, so this call ends only because it is killed at 1.25 * 2 + 2 s;
+    # the hang never returns, so this call ends only because it is killed at 3 * 2 + 2 s;
     # the Ipopt cell gets a limit of its own, far from what it needs under load
     solvers_ = ["hang", "crash", {"name": "ipopt", "time_limit": 120.0}]
     cfg = parse_config({**tiny(solvers=solvers_), "time_limit": 2.0})
     counts = runner.run_study(cfg, tmp_path, workers=2, quiet=True)
     recs = {r["config"]["solver"]: r for r in runner.Store(tmp_path).records()}
     assert counts["cells"] == 3 and set(recs) == {"hang", "crash", "ipopt"}
-    assert recs["hang"]["status"] == "timeout" and "killed at the hard limit 4.5 s" in recs["hang"]["raw_status"]
-    assert recs["hang"]["wall_time"] >= 1.25 * 2.0 + 2.0  # not killed before HARD_FACTOR * limit + HARD_GRACE
+    assert recs["hang"]["status"] == "timeout" and "killed at the hard limit 8 s" in recs["hang"]["raw_status"]
+    assert recs["hang"]["wall_time"] >= 3.0 * 2.0 + 2.0  # not killed before HARD_FACTOR * limit + HARD_GRACE
     assert recs["crash"]["status"] == "error" and "exit -11" in recs["crash"]["raw_status"]
     assert (recs["hang"]["category"], recs["crash"]["category"], recs["ipopt"]["category"]) == ("timeout", "error", "")
     assert recs["ipopt"]["success"]

@@ -6,7 +6,7 @@ Options (``DEFAULTS`` in ``solvers.sqp.method``): ``hessian = "exact" | "block-b
 ``trust_radius``, ``qp_projection``, ``qp_resolves``, ``prox_increase``,
 ``second_order_correction = "qp" | "projection" | "off"``, ``steering_weight``, ``elastic_weight``,
 ``qp = "osqp" | "clarabel" | "cvxpy"``, tolerances ``tol_pr, tol_du, tol_comp``, limits ``max_iter``,
-``max_wall_time`` (s), ``penalty_rule = "descent-decay" | "descent" | "multipliers"``,
+``max_cpu_time`` (s), ``penalty_rule = "descent-decay" | "descent" | "multipliers"``,
 ``globalization = "merit" | "filter"``, the OSQP stall rule ``qp_stalls, qp_skip, qp_require_polish`` and the
 ``qp_fallback`` (Clarabel), line-search parameters, extra ``osqp`` settings.
 """

@@ -77,7 +77,7 @@ Termination (``converged``): primal infeasibility ``<= tol_pr``, stationarity
 Or ``converged`` at an acceptable level (raw status says so): ``acceptable_iter``
 consecutive iterates with ``pr <= acceptable_pr``, ``du <= acceptable_du * s_d`` and
 ``comp <= acceptable_comp * s_d`` (as Ipopt's acceptable termination; the validator still
-judges the point). Limits: ``max_iter`` and ``max_wall_time``.
+judges the point). Limits: ``max_iter`` and ``max_cpu_time``.
 
 Trace per iteration: objective, merit, step length, penalty, tau, primal and dual residuals,
 complementarity, QP status / iterations / elastic flag, and times (s) of function evaluations,
@@ -99,7 +99,7 @@ from solvers.sqp.qp import ClarabelQP, CvxpyQP, OsqpQP, Pattern, QPResult
 
 DEFAULTS: dict[str, Any] = {
     "max_iter": 1000,
-    "max_wall_time": 600.0,  # s
+    "max_cpu_time": 600.0,  # s
     "tol_pr": 1e-8,
     "tol_du": 1e-6,
     "tol_comp": 1e-8,
@@ -284,7 +284,7 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
     if opts["qp"] not in ("osqp", "clarabel", "cvxpy"):
         raise ValueError(f"sqp option qp: {opts['qp']!r} is not 'osqp', 'clarabel' or 'cvxpy'")
     t_start = time.perf_counter()
-    deadline = t_start + float(opts["max_wall_time"])
+    deadline = time.process_time() + float(opts["max_cpu_time"])  # CPU s of this process
     F = nlp.functions
     n, m = nlp.nx, nlp.ng
     timer = Timer()
@@ -472,8 +472,8 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
             break
         if it >= int(opts["max_iter"]):
             break
-        if time.perf_counter() > deadline:
-            status, raw = "timeout", "wall-time limit"
+        if time.process_time() > deadline:
+            status, raw = "timeout", "CPU-time limit"
             break
         it += 1
         t_it = time.perf_counter()
