@@ -11,7 +11,6 @@ import pytest
 import solvers
 from problems.macmpec import PROBLEMS
 from study import solve
-from tests.test_sqp import hs71  # HS71 from its standard start (1, 5, 5, 1)
 
 # Hock & Schittkowski problem 71: optimum f* = 17.0140173 at x* below (Hock & Schittkowski 1981)
 HS71_X = np.array([1.0, 4.74299963, 3.82114998, 1.37940829])
@@ -19,8 +18,8 @@ HS71_F = 17.0140173
 
 
 @pytest.mark.parametrize("name", solvers.available())
-def test_each_backend_reaches_the_hs71_optimum_from_its_standard_start(name):
-    nlp = hs71()
+def test_each_backend_reaches_the_hs71_optimum_from_its_standard_start(name, hs71):
+    nlp = hs71
     res = solvers.get(name).solve(nlp, nlp.x0, nlp.p_value, options={"max_cpu_time": 60.0})
     assert res.status == "converged", res.raw_status
     np.testing.assert_allclose(res.x, HS71_X, atol=2e-4)

@@ -8,7 +8,6 @@ from problems import MPCC, NLP
 from solvers import get
 from solvers.slsqp import constraint_rows
 from study import solve
-from tests.test_sqp import hs71
 
 
 def test_row_translation():
@@ -22,8 +21,8 @@ def test_row_translation():
 
 
 @pytest.mark.parametrize("mode", ["exact", "finite-difference"])
-def test_hs71(mode):
-    nlp = hs71()
+def test_hs71(mode, hs71):
+    nlp = hs71
     res = get("slsqp").solve(nlp, nlp.x0, nlp.p_value, options={"derivatives": mode})
     assert res.status == "converged"
     assert res.objective == pytest.approx(17.0140173, rel=1e-6)
@@ -62,8 +61,8 @@ def test_bound_constrained_quadratic_is_clipped_target():
     np.testing.assert_allclose(res.x, np.clip(c, 0, 1), atol=1e-8)
 
 
-def test_finite_difference_mode_agrees_with_exact_mode():
-    nlp = hs71()
+def test_finite_difference_mode_agrees_with_exact_mode(hs71):
+    nlp = hs71
     a = get("slsqp").solve(nlp, nlp.x0, nlp.p_value, options={"derivatives": "exact"})
     b = get("slsqp").solve(nlp, nlp.x0, nlp.p_value, options={"derivatives": "finite-difference"})
     np.testing.assert_allclose(a.x, b.x, atol=1e-5)

@@ -13,23 +13,17 @@ from solvers import MISSING, get
 pytestmark = pytest.mark.skipif("snopt" in MISSING, reason=f"snopt backend not installed: {MISSING.get('snopt')}")
 
 
-def test_hs71_with_signed_multipliers():
-    from tests.test_sqp import hs71
-
-    nlp = hs71()
+def test_hs71_with_signed_multipliers(hs71, independent_kkt):
+    nlp = hs71
     res = get("snopt").solve(nlp, nlp.x0, nlp.p_value)
     assert res.status == "converged" and res.raw_status == "SNOPT info 1"
     assert res.objective == pytest.approx(17.0140173, rel=1e-7)
     np.testing.assert_allclose(res.x, [1.0, 4.7429994, 3.8211503, 1.3794082], atol=1e-5)
-    from tests.test_sqp import independent_kkt
-
     assert independent_kkt(nlp, res.x, res.lam_g, res.lam_x) <= 1e-5
 
 
-def test_rosenbrock():
-    from tests.test_sqp import rosenbrock
-
-    nlp = rosenbrock()
+def test_rosenbrock(rosenbrock):
+    nlp = rosenbrock
     res = get("snopt").solve(nlp, nlp.x0, nlp.p_value)
     assert res.status == "converged"
     np.testing.assert_allclose(res.x, [1.0, 1.0], atol=1e-5)

@@ -12,37 +12,9 @@ from solvers.sqp.hessian import BlockBFGS, ConvexifiedHessian, positive_definite
 from solvers.sqp.qp import ClarabelQP, CvxpyQP, OsqpQP, Pattern
 
 
-def rosenbrock() -> NLP:
-    y = ca.SX.sym("y", 2)
-    return NLP(x=y, f=100 * (y[1] - y[0] ** 2) ** 2 + (1 - y[0]) ** 2, x0=[-1.2, 1.0], name="rosenbrock")
-
-
-def hs71() -> NLP:
-    x = ca.SX.sym("x", 4)
-    return NLP(
-        x=x,
-        f=x[0] * x[3] * (x[0] + x[1] + x[2]) + x[2],
-        g=ca.vertcat(x[0] * x[1] * x[2] * x[3], ca.sumsqr(x)),
-        lbg=[25, 40],
-        ubg=[np.inf, 40],
-        lbx=1,
-        ubx=5,
-        x0=[1, 5, 5, 1],
-        name="hs71",
-    )
-
-
-def independent_kkt(nlp: NLP, x: np.ndarray, lam_g: np.ndarray, lam_x: np.ndarray) -> float:
-    """max |grad f + J' lam_g + lam_x| with derivatives from a fresh CasADi graph (not the solver's)."""
-    grad = ca.Function("g", [nlp.x], [ca.gradient(nlp.f, nlp.x)])(x)
-    jac = ca.Function("j", [nlp.x], [ca.jacobian(nlp.g, nlp.x)])(x) if nlp.ng else ca.DM(0, nlp.nx)
-    r = np.asarray(grad).ravel() + (np.asarray(jac).T @ lam_g if nlp.ng else 0) + lam_x
-    return float(np.max(np.abs(r)))
-
-
 @pytest.mark.parametrize("hessian", ["exact", "block-bfgs", "bfgs"])
-def test_rosenbrock(hessian):
-    nlp = rosenbrock()
+def test_rosenbrock(hessian, rosenbrock):
+    nlp = rosenbrock
     res = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={"hessian": hessian})
     assert res.status == "converged"
     np.testing.assert_allclose(res.x, [1.0, 1.0], atol=1e-6)
@@ -51,8 +23,8 @@ def test_rosenbrock(hessian):
 @pytest.mark.parametrize("globalization", ["merit", "filter"])
 @pytest.mark.parametrize("hessian", ["exact", "block-bfgs", "bfgs"])
 @pytest.mark.parametrize("qp", ["osqp", "clarabel"])
-def test_hs71_and_its_kkt_point(hessian, qp, globalization):
-    nlp = hs71()
+def test_hs71_and_its_kkt_point(hessian, qp, globalization, hs71, independent_kkt):
+    nlp = hs71
     opts = {"hessian": hessian, "qp": qp, "globalization": globalization}
     res = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options=opts)
     assert res.status == "converged", res.raw_status
@@ -97,8 +69,8 @@ def test_infeasible_linearisation_recovers_through_the_elastic_qp(globalization)
     np.testing.assert_allclose(res.x, [1.0, 1.0], atol=1e-7)
 
 
-def test_trace_and_time_breakdown_are_complete():
-    nlp = hs71()
+def test_trace_and_time_breakdown_are_complete(hs71):
+    nlp = hs71
     res = get("sqp").solve(nlp, nlp.x0, nlp.p_value)
     keys = {"merit", "alpha", "penalty", "inf_pr", "inf_du", "qp_status", "qp_iter", "t_eval", "t_qp_solve"}
     assert all(keys <= set(t) for t in res.trace[:-1])
@@ -147,12 +119,12 @@ def test_clipped_hessian_blocks_keep_the_positive_eigenvalues_and_floor_the_nega
         {"qp_projection": False},
     ],
 )
-def test_hessian_model_variants_reach_the_same_kkt_point_of_hs71(opts):
+def test_hessian_model_variants_reach_the_same_kkt_point_of_hs71(opts, hs71, independent_kkt):
     # the model B only shapes the steps: with the multipliers in B capped below HS71's own
     # (|lam| = 0.55, 0.16), with clipped curvature, without the row augmentation or without the
     # step projection, the run ends at the same KKT point (the acceptable-level stop is off:
     # the full tolerances must be met)
-    nlp = hs71()
+    nlp = hs71
     res = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options=opts | {"acceptable_iter": 0})
     assert res.status == "converged", res.raw_status
     np.testing.assert_allclose(res.x, [1.0, 4.7429994, 3.8211503, 1.3794082], atol=1e-5)
@@ -340,8 +312,8 @@ def test_seed_scenario_result_is_what_the_validator_says():
 
 
 @pytest.mark.parametrize("backend", ["casadi-sqp", "casadi-sqp-qrqp"])
-def test_casadi_sqpmethod_peer_on_hs71(backend):
-    nlp = hs71()
+def test_casadi_sqpmethod_peer_on_hs71(backend, hs71):
+    nlp = hs71
     res = get(backend).solve(nlp, nlp.x0, nlp.p_value)
     assert res.status == "converged"
     assert res.objective == pytest.approx(17.0140173, rel=1e-6)
@@ -431,8 +403,8 @@ def test_element_convexification_of_collocation_is_the_hessian_plus_psd(negative
     np.testing.assert_allclose(B0[big], H0x[big] + model.floor * np.eye(model.big_index.size), atol=1e-10)
 
 
-def test_element_model_solves_hs71_when_its_hessian_is_one_large_component():
-    nlp = hs71()
+def test_element_model_solves_hs71_when_its_hessian_is_one_large_component(hs71, independent_kkt):
+    nlp = hs71
     opts = {"large_blocks": "elements", "block_max": 2, "element_max": 3}
     res = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options=opts)
     assert res.status == "converged"
@@ -442,8 +414,8 @@ def test_element_model_solves_hs71_when_its_hessian_is_one_large_component():
     assert res.evaluations["hess_lag"] >= 2 * res.iterations
 
 
-def test_osqp_failure_falls_back_to_clarabel_and_still_solves_hs71():
-    nlp = hs71()
+def test_osqp_failure_falls_back_to_clarabel_and_still_solves_hs71(hs71):
+    nlp = hs71
     res = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={"osqp": {"max_iter": 1}})  # ADMM cannot finish
     assert res.status == "converged"
     assert any(t.get("qp_fallback_from") == "max_iter" for t in res.trace[:-1])
@@ -461,10 +433,10 @@ def test_osqp_failure_falls_back_to_clarabel_and_still_solves_hs71():
     assert off.status != "converged" or not np.isclose(off.objective, 17.0140173, rtol=1e-6)
 
 
-def test_an_unpolished_osqp_solution_is_resolved_by_the_fallback():
+def test_an_unpolished_osqp_solution_is_resolved_by_the_fallback(hs71, rosenbrock):
     """OSQP's ``solved`` without a successful polish is only ADMM-accurate: with
     ``qp_require_polish`` (default) it goes to Clarabel like a stall; without, it is used."""
-    nlp = hs71()
+    nlp = hs71
     default = get("sqp").solve(nlp, nlp.x0, nlp.p_value)
     F, x = nlp.functions, default.x + 0.01  # near the solution: the linearisation is feasible
     qp = OsqpQP(Pattern(*np.triu_indices(nlp.nx), F.jacobian(x, nlp.p_value)))
@@ -497,14 +469,14 @@ def test_an_unpolished_osqp_solution_is_resolved_by_the_fallback():
     for r in (default, res, kept):
         assert r.status == "converged" and r.objective == pytest.approx(17.0140173, rel=1e-6)
     # OSQP failing again right after a skip period doubles the next one (1, 2, 4, ... solves)
-    rb = rosenbrock()
+    rb = rosenbrock
     back = get("sqp").solve(rb, rb.x0, rb.p_value, options={"osqp": {"polishing": False}, "qp_skip": 1})
     marks = "".join(t["qp_fallback_from"][0] for t in back.trace[:-1])
     assert marks.startswith("uusussussssu") and back.status == "converged"
 
 
-def test_acceptable_level_stops_a_run_whose_tolerances_cannot_be_met():
-    nlp = hs71()
+def test_acceptable_level_stops_a_run_whose_tolerances_cannot_be_met(hs71):
+    nlp = hs71
     strict = {"tol_du": 0.0, "max_iter": 200}  # stationarity exactly zero: never met in floating point
     res = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options=strict)
     assert res.status == "converged" and res.raw_status.startswith("acceptable level")
@@ -514,10 +486,10 @@ def test_acceptable_level_stops_a_run_whose_tolerances_cannot_be_met():
 
 
 @pytest.mark.parametrize("rule", ["descent-decay", "descent", "multipliers"])
-def test_penalty_rules_solve_hs71_and_descent_rules_give_descent_directions(rule):
+def test_penalty_rules_solve_hs71_and_descent_rules_give_descent_directions(rule, hs71):
     """N&W (18.36): with nu >= (grad'd + d'Bd/2) / ((1 - 0.1) |c|_1) every QP step descends the
     l1 merit (D < 0); the multiplier rule does not promise that, only exactness."""
-    nlp = hs71()
+    nlp = hs71
     res = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={"penalty_rule": rule})
     assert res.status == "converged", res.raw_status
     assert res.objective == pytest.approx(17.0140173, rel=1e-7)
@@ -530,8 +502,8 @@ def test_penalty_rules_solve_hs71_and_descent_rules_give_descent_directions(rule
         assert penalties == sorted(penalties)  # monotone rules never lower nu
 
 
-def test_penalty_rule_and_globalization_are_checked():
-    nlp = hs71()
+def test_penalty_rule_and_globalization_are_checked(hs71):
+    nlp = hs71
     for key, bad in (
         ("penalty_rule", "powell"),
         ("globalization", "trust"),
