@@ -7,8 +7,12 @@
     pushstudy study CONFIG.toml [--out DIR] [--workers N] [--dask ADDRESS|local]
                                 [--rerun-failed] [--rerun-timeouts] [--quiet] [--no-report]
     pushstudy report RESULTS_DIR        tables, figures and REPORT.md from a study's records
+    pushstudy execute PLAN_DIR [--trials K] [--seed S] [--pose DX DY DTHETA] [--friction-spread F]
+                               [--mass-spread F] [--com-offset M] [--tol-pos M] [--tol-theta RAD]
+                                        run a solve's plan open loop in Drake's simulator
 
-Exit status: 0 the solve validated as success, 1 it ran but did not validate, 2 bad input.
+Exit status: 0 the solve validated as success (execute: every trial succeeded), 1 it ran but
+did not, 2 bad input.
 """
 
 from __future__ import annotations
@@ -69,7 +73,81 @@ def _parser() -> argparse.ArgumentParser:
     st.add_argument("--no-report", action="store_true", help="only run; do not write tables and report")
     rp = sub.add_parser("report", help="write tables, figures and REPORT.md for a results folder")
     rp.add_argument("results", type=Path)
+    ex = sub.add_parser("execute", help="run a plan (a `pushstudy solve` folder) open loop in Drake's simulator")
+    ex.add_argument("plan", type=Path, help="folder written by `pushstudy solve` (result.json, trajectory.csv)")
+    ex.add_argument("--trials", type=int, default=1, help="executions, each in a perturbed world (default 1)")
+    ex.add_argument("--seed", type=int, default=0, help="seed of the perturbations (default 0)")
+    ex.add_argument("--pose", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("DX", "DY", "DTHETA"))
+    ex.add_argument("--friction-spread", type=float, default=0.0, help="friction scale in [1-F, 1+F]")
+    ex.add_argument("--mass-spread", type=float, default=0.0, help="mass scale in [1-F, 1+F]")
+    ex.add_argument("--com-offset", type=float, default=0.0, help="centre-of-mass offset up to M metres")
+    ex.add_argument("--tol-pos", type=float, default=5e-3, help="m, final position tolerance (default 5 mm)")
+    ex.add_argument("--tol-theta", type=float, default=None, help="rad, final angle tolerance (default 3 deg)")
     return ap
+
+
+def _cmd_execute(args: argparse.Namespace) -> int:
+    from dataclasses import asdict
+
+    import numpy as np
+    import pandas as pd
+
+    from problems import Scenario, ScenarioError
+    from study.execute import Execution, Perturbation, trials
+    from study.io import atomic_write, jsonable
+
+    plan = args.plan
+    try:
+        doc = json.loads((plan / "result.json").read_text(encoding="utf-8"))
+        scenario = Scenario.from_dict(doc["scenario"])
+        frame = pd.read_csv(plan / "trajectory.csv")
+        rows = {c: frame[c].to_numpy(float) for c in ("t", "x_s", "y_s", "theta_s", "x_p", "y_p", "vx_p", "vy_p")}
+    except FileNotFoundError as exc:
+        name = Path(exc.filename or "result.json").name
+        raise UsageError(f"PLAN_DIR: {plan} has no {name} (give a folder written by `pushstudy solve`)") from None
+    except ScenarioError as exc:
+        raise UsageError(f"PLAN_DIR: {plan}/result.json: {exc}") from None
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise UsageError(f"PLAN_DIR: {plan} is not a readable plan ({type(exc).__name__}: {exc})") from None
+    if not all(np.all(np.isfinite(v)) for v in rows.values()):
+        raise UsageError(f"PLAN_DIR: {plan}/trajectory.csv has empty or non-finite pusher or slider entries")
+    try:
+        execution = Execution(
+            tol_pos=args.tol_pos, tol_theta=Execution().tol_theta if args.tol_theta is None else args.tol_theta
+        )
+        perturbation = Perturbation(
+            pose=tuple(args.pose),
+            friction_spread=args.friction_spread,
+            mass_spread=args.mass_spread,
+            com_offset=args.com_offset,
+        )
+        outcomes = trials(scenario, rows, perturbation, args.trials, args.seed, execution)
+    except ValueError as exc:
+        text = str(exc)
+        for model, flag in (("perturbation.", "--"), ("execution.", "--"), ("trials:", "--trials:")):
+            text = text.replace(model, flag)
+        raise UsageError(
+            text.replace("_spread", "-spread").replace("com_offset", "com-offset").replace("tol_", "tol-")
+        ) from None
+    ok = sum(o.success for o in outcomes)
+    doc = {
+        "plan": str(plan),
+        "controller": execution.controller,
+        "trials": args.trials,
+        "seed": args.seed,
+        "perturbation": asdict(perturbation),
+        "succeeded": ok,
+        "outcomes": [{k: v for k, v in vars(o).items() if k != "trajectory"} for o in outcomes],
+    }
+    atomic_write(plan / "execution.json", json.dumps(jsonable(doc), indent=1).encode())
+    worst = max(outcomes, key=lambda o: o.error_pos)
+    print(
+        f"{plan}: {ok}/{len(outcomes)} executions within {1e3 * execution.tol_pos:g} mm / "
+        f"{np.degrees(execution.tol_theta):g} deg of the plan; largest final error {1e3 * worst.error_pos:.2f} mm, "
+        f"{np.degrees(worst.error_theta):.2f} deg; deepest pusher penetration {1e3 * max(o.max_penetration for o in outcomes):.3f} mm"
+    )
+    print(f"wrote {plan}/execution.json")
+    return 0 if ok == len(outcomes) else 1
 
 
 def _schedule_arg(text: str):
@@ -177,6 +255,8 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         if args.command == "study":
             return _cmd_study(args)
+        if args.command == "execute":
+            return _cmd_execute(args)
         if args.command == "report":
             from study.report import write_report
 

@@ -1,0 +1,304 @@
+"""Execute a plan in an independent physics engine: Drake's MultibodyPlant, open loop.
+
+Nothing of our own model enters the simulator. It gets the scenario's geometry, mass,
+inertia and friction coefficients, and the pusher's commanded motion:
+
+* **Slider**: a free rigid body, the polygon extruded to a prism of height
+  ``SLIDER_HEIGHT`` (m) as a convex collision shape, resting on spheres of radius
+  ``SUPPORT_RADIUS`` at the scenario's support points, on a table (a box) with the
+  table's Coulomb friction (static = dynamic = ``mu_table``). The normal loads of more than
+  three supports are statically indeterminate; the simulator's point-contact compliance
+  decides them, not the scenario's ``support_loads``.
+* **Pusher**: a sphere of radius ``PUSHER_RADIUS`` at the prism's mid-height on two
+  prismatic joints (x, y) in the table plane, each actuated by a stiff PD controller
+  (``PUSHER_GAINS``, implicit in the discrete solver) that follows the commanded position
+  and velocity; pusher-slider friction ``mu_pusher``.
+* **Solver**: the discrete SAP solver with time step ``TIME_STEP`` (s), point contact.
+
+Controller ``open-loop``: the commanded pusher motion is the plan's, a cubic Hermite
+through the pusher positions and velocities of the plan's rows (knots, and midpoints
+with collocation). Success: the slider's final pose is within ``tol_pos`` (m) and
+``tol_theta`` (rad) of the plan's final pose, and the pusher never penetrates the slider
+deeper than ``PENETRATION_TOL``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from problems.scenario import Scenario
+from study.fields import check_field_types
+
+TIME_STEP = 1e-3  # s
+SLIDER_HEIGHT = 0.02  # m, the prism the polygon is extruded to
+SUPPORT_RADIUS = 1e-3  # m
+PUSHER_RADIUS = 2e-3  # m
+PUSHER_MASS = 0.05  # kg per prismatic stage
+PUSHER_GAINS = (1e5, 6e2)  # N/m, N s/m: the pusher's PD tracking of the commanded motion
+PENETRATION_TOL = 1e-3  # m
+SETTLE = 0.2  # s of simulation after the plan's horizon, pusher held at its last position
+LOG_STEP = 0.005  # s between logged states (contact depth and tracking are sampled there)
+
+
+@dataclass(frozen=True)
+class Execution:
+    """Execution tolerances (default 5 mm and 3 degrees) and the controller."""
+
+    controller: str = "open-loop"
+    tol_pos: float = 5e-3  # m
+    tol_theta: float = float(np.radians(3.0))  # rad
+
+    def __post_init__(self) -> None:
+        check_field_types(self, "execution")
+        if self.controller != "open-loop":
+            raise ValueError(f"execution.controller: {self.controller!r} is not one of open-loop")
+        for name in ("tol_pos", "tol_theta"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"execution.{name}: must be > 0, got {getattr(self, name)!r}")
+
+
+@dataclass
+class Outcome:
+    """What the simulator did with a plan."""
+
+    success: bool
+    final_pose: list[float]  # x (m), y (m), theta (rad) of the slider
+    planned_pose: list[float]
+    error_pos: float  # m, final position against the plan's
+    error_theta: float  # rad
+    max_penetration: float  # m, deepest pusher-slider overlap
+    max_tracking_error: float  # m, pusher against its commanded position
+    wall_time: float  # s
+    settings: dict[str, Any] = field(default_factory=dict)
+    trajectory: np.ndarray | None = field(default=None, repr=False)  # rows t, x, y, theta, x_p, y_p
+
+
+def _prism(vertices: np.ndarray, height: float) -> np.ndarray:
+    """3 x 2V corner points of the polygon extruded from z = -height/2 to +height/2."""
+    v = np.asarray(vertices, float)
+    lo = np.c_[v, np.full(len(v), -height / 2)]
+    hi = np.c_[v, np.full(len(v), height / 2)]
+    return np.vstack([lo, hi]).T
+
+
+@dataclass(frozen=True)
+class Perturbation:
+    """How the world differs from the model in one trial (drawn per trial, seeded):
+    slider start pose offset uniform in +-``pose`` (m, m, rad); table and pusher friction
+    and mass scaled by a factor uniform in [1 - spread, 1 + spread]; the centre of mass
+    moved by up to ``com_offset`` (m) in the body frame, which shifts the support loads."""
+
+    pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    friction_spread: float = 0.0
+    mass_spread: float = 0.0
+    com_offset: float = 0.0
+
+    def __post_init__(self) -> None:
+        pose = tuple(float(v) for v in self.pose)
+        if len(pose) != 3 or not all(v >= 0 and np.isfinite(v) for v in pose):
+            raise ValueError(f"perturbation.pose: three offsets >= 0 (m, m, rad), got {self.pose!r}")
+        object.__setattr__(self, "pose", pose)
+        for name in ("friction_spread", "mass_spread"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and 0 <= v < 1):
+                raise ValueError(f"perturbation.{name}: a fraction in [0, 1), got {v!r}")
+        if not (isinstance(self.com_offset, (int, float)) and 0 <= self.com_offset < 1):
+            raise ValueError(f"perturbation.com_offset: a distance >= 0 in m, got {self.com_offset!r}")
+
+    def draw(self, rng: np.random.Generator) -> dict[str, Any]:
+        """One trial's world: pose offset, scale factors and centre-of-mass offset."""
+        angle = rng.uniform(0, 2 * np.pi)
+        return {
+            "pose_offset": [float(rng.uniform(-a, a)) if a else 0.0 for a in self.pose],
+            "mu_table_scale": float(rng.uniform(1 - self.friction_spread, 1 + self.friction_spread)),
+            "mu_pusher_scale": float(rng.uniform(1 - self.friction_spread, 1 + self.friction_spread)),
+            "mass_scale": float(rng.uniform(1 - self.mass_spread, 1 + self.mass_spread)),
+            "com_offset": [
+                float(v) for v in rng.uniform(0, self.com_offset) * np.array([np.cos(angle), np.sin(angle)])
+            ],
+        }
+
+
+NOMINAL = {
+    "pose_offset": [0.0, 0.0, 0.0],
+    "mu_table_scale": 1.0,
+    "mu_pusher_scale": 1.0,
+    "mass_scale": 1.0,
+    "com_offset": [0.0, 0.0],
+}
+
+
+def build(scenario: Scenario, commanded=None, world: dict[str, Any] | None = None):
+    """The Drake diagram: plant, scene graph and the pusher's commanded motion ``commanded``
+    (a Drake trajectory of the pusher position, m; its derivative is the commanded
+    velocity), or, when None, an exported desired-state input [x, y, vx, vy]. ``world``
+    holds a trial's scale factors and centre-of-mass offset (:meth:`Perturbation.draw`).
+    Returns (diagram, plant, slider body, pusher joints, z of the slider's centre)."""
+    from pydrake.geometry import Box, Convex, Sphere
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.plant import (
+        AddMultibodyPlant,
+        CoulombFriction,
+        MultibodyPlantConfig,
+    )
+    from pydrake.multibody.tree import PdControllerGains, PrismaticJoint, SpatialInertia, UnitInertia
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import TrajectorySource
+
+    builder = DiagramBuilder()
+    plant, scene = AddMultibodyPlant(
+        MultibodyPlantConfig(time_step=TIME_STEP, discrete_contact_approximation="sap", contact_model="point"),
+        builder,
+    )
+    w = NOMINAL | (world or {})
+    mu_t, mu_p = scenario.mu_table * w["mu_table_scale"], scenario.mu_pusher * w["mu_pusher_scale"]
+    m, izz = scenario.mass * w["mass_scale"], scenario.inertia * w["mass_scale"]  # same shape, denser
+    ixx = m * SLIDER_HEIGHT**2 / 12 + izz / 2  # a thin prism: only izz enters the planar motion
+    com = np.r_[w["com_offset"], 0.0]
+    # unit inertia about the body origin: about the centre of mass, shifted by the offset (parallel axes)
+    unit = UnitInertia(ixx / m, ixx / m, izz / m).ShiftFromCenterOfMass(-com)
+    slider = plant.AddRigidBody("slider", SpatialInertia(m, com, unit))
+    z0 = SLIDER_HEIGHT / 2 + SUPPORT_RADIUS
+    table = CoulombFriction(mu_t, mu_t)
+    for i, r in enumerate(np.asarray(scenario.support_points, float)):
+        plant.RegisterCollisionGeometry(
+            slider, RigidTransform([r[0], r[1], -SLIDER_HEIGHT / 2]), Sphere(SUPPORT_RADIUS), f"support_{i}", table
+        )
+    plant.RegisterCollisionGeometry(
+        slider,
+        RigidTransform(),
+        Convex(_prism(scenario.vertices, SLIDER_HEIGHT), "slider"),
+        "body",
+        CoulombFriction(mu_p, mu_p),
+    )
+    # the table: a thick box whose top face is z = 0
+    plant.RegisterCollisionGeometry(
+        plant.world_body(), RigidTransform([0.0, 0.0, -0.5]), Box(20.0, 20.0, 1.0), "table", table
+    )
+    pusher_model = plant.AddModelInstance("pusher")
+    small = SpatialInertia.SolidSphereWithMass(PUSHER_MASS, PUSHER_RADIUS)
+    carriage = plant.AddRigidBody("carriage", pusher_model, small)
+    tip = plant.AddRigidBody("tip", pusher_model, small)
+    jx = plant.AddJoint(PrismaticJoint("px", plant.world_frame(), carriage.body_frame(), [1.0, 0.0, 0.0], damping=0.0))
+    jy = plant.AddJoint(PrismaticJoint("py", carriage.body_frame(), tip.body_frame(), [0.0, 1.0, 0.0], damping=0.0))
+    plant.RegisterCollisionGeometry(
+        tip, RigidTransform([0.0, 0.0, z0]), Sphere(PUSHER_RADIUS), "pusher", CoulombFriction(mu_p, mu_p)
+    )
+    for j in (jx, jy):
+        act = plant.AddJointActuator(f"{j.name()}_motor", j)
+        act.set_controller_gains(PdControllerGains(p=PUSHER_GAINS[0], d=PUSHER_GAINS[1]))
+    plant.Finalize()
+    desired = plant.get_desired_state_input_port(pusher_model)
+    if commanded is None:
+        builder.ExportInput(desired, "pusher_desired_state")
+    else:
+        source = builder.AddSystem(TrajectorySource(commanded, output_derivative_order=1))
+        builder.Connect(source.get_output_port(), desired)
+    diagram = builder.Build()
+    return diagram, plant, slider, (jx, jy), z0
+
+
+def _commanded(rows: dict[str, np.ndarray]):
+    """Cubic Hermite through the plan's pusher positions and velocities, then held at the last
+    position for ``SETTLE`` s."""
+    from pydrake.trajectories import PiecewisePolynomial
+
+    t = np.asarray(rows["t"], float)
+    p = np.vstack([rows["x_p"], rows["y_p"]])
+    v = np.vstack([rows["vx_p"], rows["vy_p"]])
+    t = np.r_[t, t[-1] + SETTLE]
+    p = np.c_[p, p[:, -1]]
+    v = np.c_[v, np.zeros(2)]
+    return PiecewisePolynomial.CubicHermite(t, p, v)
+
+
+def simulate(
+    scenario: Scenario,
+    rows: dict[str, np.ndarray],
+    execution: Execution | None = None,
+    world: dict[str, Any] | None = None,
+) -> Outcome:
+    """Run the plan's pusher motion (``rows``: columns t, x_p, y_p, vx_p, vy_p and the plan's
+    slider pose x_s, y_s, theta_s, as in ``trajectory.csv``) open loop, in the nominal world
+    or in one trial's ``world`` (:meth:`Perturbation.draw`)."""
+    from pydrake.math import RigidTransform, RollPitchYaw
+    from pydrake.systems.analysis import Simulator
+
+    ex = execution or Execution()
+    t0 = time.perf_counter()
+    path = _commanded(rows)
+    w = NOMINAL | (world or {})
+    diagram, plant, slider, (jx, jy), z0 = build(scenario, path, w)
+    start = np.asarray(scenario.start, float) + np.asarray(w["pose_offset"], float)
+    sim = Simulator(diagram)
+    ctx = sim.get_mutable_context()
+    pctx = plant.GetMyMutableContextFromRoot(ctx)
+    plant.SetFreeBodyPose(pctx, slider, RigidTransform(RollPitchYaw(0, 0, start[2]), [start[0], start[1], z0]))
+    p0 = path.value(0.0).ravel()
+    jx.set_translation(pctx, p0[0])
+    jy.set_translation(pctx, p0[1])
+    log, tracking, penetration = [], 0.0, 0.0
+    end = path.end_time()
+    for t in np.arange(1, int(round(end / LOG_STEP)) + 1) * LOG_STEP:
+        sim.AdvanceTo(float(t))
+        pose = plant.EvalBodyPoseInWorld(pctx, slider)
+        theta = RollPitchYaw(pose.rotation()).yaw_angle()
+        q = np.array([jx.get_translation(pctx), jy.get_translation(pctx)])
+        tracking = max(tracking, float(np.linalg.norm(q - path.value(float(t)).ravel())))
+        contacts = plant.get_contact_results_output_port().Eval(pctx)
+        for k in range(contacts.num_point_pair_contacts()):
+            info = contacts.point_pair_contact_info(k)
+            names = {plant.get_body(info.bodyA_index()).name(), plant.get_body(info.bodyB_index()).name()}
+            if names == {"slider", "tip"}:
+                penetration = max(penetration, float(info.point_pair().depth))
+        log.append([t, *pose.translation()[:2], theta, *q])
+    final = np.array(log[-1][1:4])
+    planned = np.array([rows["x_s"][-1], rows["y_s"][-1], rows["theta_s"][-1]])
+    err_pos = float(np.linalg.norm(final[:2] - planned[:2]))
+    err_th = float(abs((final[2] - planned[2] + np.pi) % (2 * np.pi) - np.pi))
+    ok = err_pos <= ex.tol_pos and err_th <= ex.tol_theta and penetration <= PENETRATION_TOL
+    return Outcome(
+        success=bool(ok),
+        final_pose=final.tolist(),
+        planned_pose=planned.tolist(),
+        error_pos=err_pos,
+        error_theta=err_th,
+        max_penetration=penetration,
+        max_tracking_error=tracking,
+        wall_time=time.perf_counter() - t0,
+        settings=asdict(ex)
+        | {"world": w}
+        | {
+            "time_step_s": TIME_STEP,
+            "slider_height_m": SLIDER_HEIGHT,
+            "support_radius_m": SUPPORT_RADIUS,
+            "pusher_radius_m": PUSHER_RADIUS,
+            "pusher_gains": list(PUSHER_GAINS),
+            "penetration_tol_m": PENETRATION_TOL,
+            "settle_s": SETTLE,
+        },
+        trajectory=np.array(log),
+    )
+
+
+def trials(
+    scenario: Scenario,
+    rows: dict[str, np.ndarray],
+    perturbation: Perturbation,
+    count: int,
+    seed: int = 0,
+    execution: Execution | None = None,
+) -> list[Outcome]:
+    """``count`` executions of the plan, each in a world drawn from ``perturbation`` with the
+    generator seeded by ``seed`` (the same seed gives the same worlds)."""
+    if not (isinstance(count, int) and count >= 1):
+        raise ValueError(f"trials: a count >= 1, got {count!r}")
+    rng = np.random.default_rng(seed)
+    return [simulate(scenario, rows, execution, perturbation.draw(rng)) for _ in range(count)]
+
+
+__all__ = ["Execution", "Outcome", "Perturbation", "build", "simulate", "trials"]
