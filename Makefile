@@ -14,16 +14,16 @@ $(STAMP): pyproject.toml
 
 study: $(STAMP)
 	$(PY) -m study study default --out results/default
-	$(PY) -m study.macmpec_table --out results
+	$(PY) -m study.bench.macmpec_table --out results
 
 smoke: $(STAMP)
 	$(PY) -m study study smoke --out results/smoke
 
 macmpec: $(STAMP)
-	$(PY) -m study.macmpec_table --out results
+	$(PY) -m study.bench.macmpec_table --out results
 
 schemes: $(STAMP)
-	$(PY) -m study.seed_schemes --out results
+	$(PY) -m study.bench.seed_schemes --out results
 
 test: $(STAMP)
 	$(PY) -m pytest -q

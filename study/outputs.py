@@ -89,7 +89,7 @@ def write_outputs(rec: RunRecord, out: Path, figure: bool = True) -> list[Path]:
         files[csv] = trajectory_frame(rec).to_csv(index=False, na_rep="").encode()
         paths.append(csv)
         if figure:
-            from study.plots import plot_plan
+            from study.report.plots import plot_plan
 
             png = out / "trajectory.png"
             files[png] = plot_plan(rec.mpcc, rec.x, title=rec.summary().split(" time=")[0])

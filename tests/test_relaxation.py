@@ -12,7 +12,7 @@ import solvers
 from problems.macmpec import PROBLEMS, classify
 from solvers.base import BackendInfo, failed
 from study import solve
-from study.macmpec_table import totals
+from study.bench.macmpec_table import totals
 from study.relaxation import SCHEMES
 from study.schedules import Schedule, schedule_from
 from study.validate import validate

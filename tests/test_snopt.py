@@ -52,7 +52,7 @@ def test_seed_scenario_succeeds_per_the_validator():
 
 
 def test_our_hermite_simpson_matches_drake_direct_collocation():
-    from study.drake_crosscheck import drake, ours
+    from study.bench.drake_crosscheck import drake, ours
 
     a, b = ours(), drake()
     assert a["status"] == b["status"] == "converged"

@@ -16,8 +16,9 @@ import pytest
 
 import solvers
 from solvers.base import BackendInfo
-from study import runner, tables
+from study import runner
 from study.config import StudyConfigError, expand, load_config, parse_config
+from study.report import tables
 
 
 def tiny(**grid) -> dict:

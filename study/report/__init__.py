@@ -17,8 +17,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from study import figures, tables
 from study.io import atomic_write
+from study.report import figures, tables
 from study.validate import THRESHOLDS
 
 METRICS = """\

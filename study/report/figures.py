@@ -22,7 +22,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from study.plots import draw_plan  # noqa: E402
+from study.report.plots import draw_plan  # noqa: E402
 
 
 def _png(fig) -> bytes:

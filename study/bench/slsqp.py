@@ -1,7 +1,7 @@
 """SLSQP benchmarks (part of ``make bench``): exact vs finite-difference derivatives, SLSQP vs
 Ipopt, and scaling in N with time per iteration and peak memory.
 
-Every case runs in a fresh subprocess (``python -m study.bench_slsqp CASE``) so that its peak
+Every case runs in a fresh subprocess (``python -m study.bench.slsqp CASE``) so that its peak
 resident memory (``ru_maxrss``) is its own; ratios are taken between cases of the same run.
 One relaxation stage (scholtes, sigma = 1e-2) from the same start point is timed, with an
 iteration cap, so per-iteration cost is compared at equal work.
@@ -93,7 +93,7 @@ def _case(solver: str, knots: int, derivatives: str, max_iter: int) -> dict:
 
 def run_case(solver: str, knots: int, derivatives: str = "exact", max_iter: int = 20, timeout: float = 1200) -> dict:
     """One case in a fresh interpreter; a crash or a timeout is a row too."""
-    cmd = [sys.executable, "-m", "study.bench_slsqp", solver, str(knots), derivatives, str(max_iter)]
+    cmd = [sys.executable, "-m", "study.bench.slsqp", solver, str(knots), derivatives, str(max_iter)]
     try:
         out = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
         if out.returncode == 0:

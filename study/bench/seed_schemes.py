@@ -16,7 +16,7 @@ from pathlib import Path
 import pandas as pd
 
 from study.parallel import pool
-from study.tables import markdown
+from study.report.tables import markdown
 
 RUN_TIME_LIMIT = 60.0  # s per run
 DEFAULT_BACKENDS = ("ipopt", "slsqp")  # backends compared by default (others with --backend)
@@ -112,7 +112,7 @@ def write(df: pd.DataFrame, out: Path) -> Path:
 def main(argv: list[str] | None = None) -> int:
     import argparse
 
-    ap = argparse.ArgumentParser(prog="python -m study.seed_schemes", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m study.bench.seed_schemes", description=__doc__.split("\n")[0])
     ap.add_argument("--out", type=Path, default=Path("results"))
     ap.add_argument("--backend", action="append")
     ap.add_argument("--workers", type=int, default=None)

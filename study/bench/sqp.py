@@ -146,7 +146,7 @@ def iteration_scaling(
 ) -> list[dict]:
     rows = []
     for n in knots:
-        cmd = [sys.executable, "-m", "study.bench_sqp", str(n), str(iters), variant]
+        cmd = [sys.executable, "-m", "study.bench.sqp", str(n), str(iters), variant]
         try:
             p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
             rows.append(

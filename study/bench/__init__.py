@@ -126,7 +126,7 @@ def _fmt(v) -> str:
 def slsqp_section(scaling_knots=SCALING_KNOTS) -> list[str]:
     """SLSQP exact vs finite differences, SLSQP vs Ipopt, scaling in N (fresh process per case)."""
     from study.api import solve
-    from study.bench_slsqp import run_case
+    from study.bench.slsqp import run_case
 
     lines = ["", "## SLSQP", ""]
     modes = [run_case("slsqp", 10, "exact", 10), run_case("slsqp", 10, "finite-difference", 10)]
@@ -206,7 +206,7 @@ def sqp_section() -> list[str]:
     """Our SQP against CasADi sqpmethod + OSQP, and its per-iteration breakdown and scaling."""
     import pandas as pd
 
-    from study.bench_sqp import (
+    from study.bench.sqp import (
         PUSH_CAP,
         RUN_CAP,
         SCALING_VARIANTS,
@@ -214,7 +214,7 @@ def sqp_section() -> list[str]:
         iteration_scaling,
         perturbed_starts,
     )
-    from study.tables import sgm
+    from study.report.tables import sgm
 
     lines = ["", "## Our SQP (solvers/sqp) against CasADi sqpmethod + OSQP", ""]
     df = pd.DataFrame(head_to_head())
@@ -251,10 +251,10 @@ def sqp_section() -> list[str]:
 
 
 def perturbation_lines(rows: list[dict]) -> list[str]:
-    """The report lines of the start-point perturbation runs (``study.bench_sqp.perturbed_starts``)."""
+    """The report lines of the start-point perturbation runs (``study.bench.sqp.perturbed_starts``)."""
     import pandas as pd
 
-    from study.bench_sqp import PERTURB_CAP, PERTURB_REL
+    from study.bench.sqp import PERTURB_CAP, PERTURB_REL
 
     pert = pd.DataFrame(rows)
     won = pert.groupby("solver").success.agg(["sum", "size"])
@@ -410,7 +410,3 @@ def main(argv: list[str] | None = None) -> int:
     atomic_write(BENCH_FILE, ("\n".join(lines).rstrip("\n") + "\n").encode())
     print("\n".join(lines))
     return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -19,7 +19,7 @@ from pathlib import Path
 import pandas as pd
 
 from study.parallel import pool
-from study.tables import markdown
+from study.report.tables import markdown
 
 RUN_TIME_LIMIT = 60.0  # s per (problem, backend, scheme)
 DEFAULT_BACKENDS = ("ipopt", "slsqp", "sqp", "casadi-sqp", "casadi-sqp-qrqp", "snopt")  # compared by default
@@ -163,7 +163,7 @@ def write(df: pd.DataFrame, out: Path) -> Path:
 def main(argv: list[str] | None = None) -> int:
     import argparse
 
-    ap = argparse.ArgumentParser(prog="python -m study.macmpec_table", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m study.bench.macmpec_table", description=__doc__.split("\n")[0])
     ap.add_argument("--out", type=Path, default=Path("results"))
     ap.add_argument("--backend", action="append", help="backend(s); default: every installed one")
     ap.add_argument("--scheme", action="append", help="scheme(s); default: all")
