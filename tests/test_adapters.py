@@ -28,6 +28,15 @@ def test_each_backend_reaches_the_hs71_optimum_from_its_standard_start(name, hs7
     assert nlp.constraint_violation(res.x) <= 1e-6
 
 
+@pytest.mark.parametrize("name", [n for n in solvers.available() if n != "slsqp"])  # scipy's SLSQP returns none
+def test_returned_multipliers_satisfy_an_independent_kkt_check(name, hs71, independent_kkt):
+    # stationarity from a fresh CasADi graph, not the solver's: a start point returned as
+    # "converged" or multipliers of the wrong sign fail it
+    res = solvers.get(name).solve(hs71, hs71.x0, hs71.p_value, options={"max_cpu_time": 60.0})
+    assert res.status == "converged", res.raw_status
+    assert independent_kkt(hs71, res.x, res.lam_g, res.lam_x) <= 1e-5
+
+
 @pytest.mark.parametrize("name", solvers.available())
 def test_each_backend_solves_bard1_whose_start_is_not_the_solution(name):
     """bard1 (MacMPEC, f* = 17 at x = 1, y = 0, l = (3.5, 0, 0)): validated from the returned point."""
