@@ -7,6 +7,7 @@ and returns a :class:`SolverResult`. A solver's own success flag is kept only as
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -87,11 +88,12 @@ class BackendInfo:
 
 def failed(message: str, x0: np.ndarray, status: str = "error", raw: str | None = None) -> SolverResult:
     """A result for a solve that raised or could not start; ``raw`` defaults to the message's
-    last line (an exception's own words, not a bare "exception")."""
+    last line that names an error (an exception's own words, not a bare "exception")."""
     lines = [ln.strip() for ln in message.strip().splitlines() if ln.strip()]
+    named = [ln for ln in lines if re.search(r"error|unknown|invalid|failed|not ", ln, re.I)] or lines
     return SolverResult(
         status=status,
-        raw_status=raw if raw is not None else (lines[-1] if lines else "exception without a message"),
+        raw_status=raw if raw is not None else (named[-1] if named else "exception without a message"),
         x=np.asarray(x0, float),
         objective=float("nan"),
         iterations=0,

@@ -120,14 +120,16 @@ def _make(qpsol: str):
     ) -> SolverResult:
         opts = DEFAULTS | {k: v for k, v in dict(options or {}).items() if k != "warm_start_duals"}
         cpu = float(opts.pop("max_cpu_time"))  # CPU s of this process, checked by the callback
-        key = ("casadi-sqp", qpsol, tuple(sorted((k, repr(v)) for k, v in opts.items())))
+        qp_name = str(opts.pop("qpsol", qpsol))
+        key = ("casadi-sqp", qp_name, tuple(sorted((k, repr(v)) for k, v in opts.items())))
         t0 = time.perf_counter()
         if key not in nlp.cache:
             name = re.sub(r"[^A-Za-z0-9]+", "_", nlp.name).strip("_")
             cb = _Deadline(f"deadline_{qpsol}_{name}", nlp.nx, nlp.ng, int(np.asarray(nlp.p_value).size))
             sqp_opts = {
-                "qpsol": qpsol,
-                "qpsol_options": _QP_DEFAULTS[qpsol] | dict(opts.pop("qpsol_options", {})),
+                "qpsol": qp_name,
+                # the variant's QP defaults only for its own QP solver (a `qpsol` option picks another)
+                "qpsol_options": _QP_DEFAULTS.get(qp_name, {}) | dict(opts.pop("qpsol_options", {})),
                 "print_header": False,
                 "print_iteration": False,
                 "print_status": False,
@@ -137,7 +139,7 @@ def _make(qpsol: str):
                 "iteration_callback": cb,
             } | opts
             solver = ca.nlpsol(
-                f"sqp_{qpsol}_{name}", "sqpmethod", {"x": nlp.x, "f": nlp.f, "g": nlp.g, "p": nlp.p}, sqp_opts
+                f"sqp_{qp_name}_{name}", "sqpmethod", {"x": nlp.x, "f": nlp.f, "g": nlp.g, "p": nlp.p}, sqp_opts
             )
             nlp.cache[key] = (solver, cb)
         solver, cb = nlp.cache[key]
@@ -161,7 +163,7 @@ def _make(qpsol: str):
             qp = re.findall(r"for '\w+' \[(\w+)\]", text)
             return SolverResult(
                 "error",
-                f"qp_failure: {qp[-1] if qp else qpsol} ({text.strip().splitlines()[-1].split(': ', 1)[-1]})",
+                f"qp_failure: {qp[-1] if qp else qp_name} ({text.strip().splitlines()[-1].split(': ', 1)[-1]})",
                 np.asarray(x0, float),
                 float("nan"),
                 0,
