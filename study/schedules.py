@@ -230,6 +230,8 @@ def run(
                 break
             if sch.polish_each_stage and sch.polish and accept is not None and mpcc.npairs:
                 left = None if time_limit is None else remaining()
+                if left is not None and left <= 0:  # no time for the polish or another stage
+                    break
                 _polish(
                     mpcc,
                     backend,

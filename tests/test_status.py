@@ -78,3 +78,28 @@ def test_a_schedule_counts_cpu_time_not_waiting(monkeypatch):
     mpcc = PROBLEMS["bard1"]()
     res = run(mpcc, "waiting", Schedule(max_stages=5, comp_tol=1e-300, polish=False), time_limit=0.5)
     assert len(res.stages) == 5
+
+
+def test_no_solve_starts_with_its_time_used_up(monkeypatch):
+    # a backend that overruns its limit (0.35 CPU s per call under a 0.3 s limit), with a
+    # polish due after every stage: no call gets a max_cpu_time <= 0 (Ipopt rejects it)
+    import time
+
+    from problems.macmpec import PROBLEMS
+    from solvers.base import BackendInfo, SolverResult
+    from study.schedules import Schedule, run
+
+    limits = []
+
+    def burning(nlp, x0, p, options=None, **kw):
+        limits.append(float((options or {})["max_cpu_time"]))
+        t0 = time.process_time()
+        while time.process_time() - t0 < 0.35:
+            pass
+        return SolverResult("converged", "ok", np.asarray(x0, float), 0.0, 1, 0.35)
+
+    monkeypatch.setitem(solvers.REGISTRY, "burning", BackendInfo("burning", burning, "test: burns CPU", False))
+    mpcc = PROBLEMS["bard1"]()
+    sch = Schedule(max_stages=5, comp_tol=1e-300, polish_each_stage=True)
+    run(mpcc, "burning", sch, accept=lambda x: False, time_limit=0.3)
+    assert limits and min(limits) > 0, limits
