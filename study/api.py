@@ -113,7 +113,8 @@ def solve(
     if not isinstance(problem, MPCC) and transcription == "collocation" and x0 is None:
         # start from the Euler plan of the same task, solved by the same backend (study.refine);
         # the default guess under the full schedule is the fallback, with the time left
-        coarse = build_pushing(scenario, transcription="euler", friction=friction, knots=knots)
+        # the seed's Euler (contact at the start of each step): measured the better start
+        coarse = build_pushing(scenario, transcription="euler", friction=friction, knots=knots, euler_contact="start")
         first = run(coarse, solver, sch, options=options, time_limit=remaining())
         runs.append((-1, first))
         if validate(coarse, first.x, with_fidelity=False)["success"]:

@@ -143,9 +143,10 @@ def refined_problem(mpcc: MPCC, x: np.ndarray, mesh: np.ndarray) -> MPCC:
 
 
 def euler_start(plan: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """Collocation start blocks from the blocks of an Euler plan on the same mesh: knot states,
-    controls (the last one repeated) and forces (the last one repeated) as they are; midpoint
-    states and controls the means of their neighbours."""
+    """Collocation start blocks from the blocks of an Euler plan on the same mesh with
+    ``euler_contact="start"``: knot states as they are, controls and forces with the last one
+    repeated (step n's force acts at knot n); midpoint states and controls the means of their
+    neighbours."""
     X, U, lam, ft = plan["X"], plan["U"], plan["lam"], plan["ft"]
     return {
         "X": X,

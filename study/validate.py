@@ -45,6 +45,8 @@ def pushing_trajectory(mpcc: MPCC, x: np.ndarray) -> dict[str, Any]:
         "lam": b["lam"],
         "ft": b["ft"],
         "interpolation": meta["force_interpolation"],
+        # the states at which the forces act: Euler's step n at x_{n+1} (or x_n), collocation's at its knots
+        "XF": b["X"] if meta["transcription"] == "collocation" else _euler_force_states(b["X"], meta),
     }
     if "XC" in b:
         traj |= {
@@ -57,14 +59,23 @@ def pushing_trajectory(mpcc: MPCC, x: np.ndarray) -> dict[str, Any]:
     return traj
 
 
-def contact_metrics(scenario, X: np.ndarray, lam: np.ndarray, ft: np.ndarray, h: float) -> dict[str, float]:
-    """Penetration, force-at-a-distance, cone and slip violations recomputed in numpy."""
+def _euler_force_states(X: np.ndarray, meta: dict[str, Any]) -> np.ndarray:
+    return X[1:] if meta.get("euler_contact", "end") == "end" else X[:-1]
+
+
+def contact_metrics(
+    scenario, X: np.ndarray, lam: np.ndarray, ft: np.ndarray, h: float, XF: np.ndarray | None = None
+) -> dict[str, float]:
+    """Penetration (at every state of ``X``), force-at-a-distance, cone and slip violations
+    (at the states ``XF`` where the forces act, default ``X``) recomputed in numpy."""
     V = np.asarray(scenario.vertices, float)
     t, n, length = geo.side_frames(V)
     K = len(lam)
     pb = np.array([geo.rot(x[2]).T @ (x[3:5] - x[0:2]) for x in X])
     sd = geo.point_polygon_signed_distance(pb, V)
     out = {"penetration": float(max(0.0, -sd.min()))}
+    X = X if XF is None else XF
+    pb = np.array([geo.rot(x[2]).T @ (x[3:5] - x[0:2]) for x in X]).reshape(-1, 2)
     dist = np.stack([geo.point_segment_distance(pb[:K], V[k], V[(k + 1) % len(V)]) for k in range(len(V))], 1)
     out["force_gap"] = float(np.max(np.abs(lam) * dist, initial=0.0))
     out["cone"] = float(max(np.max(np.abs(ft) - scenario.mu_pusher * lam, initial=0.0), np.max(-lam, initial=0.0), 0.0))
@@ -97,7 +108,7 @@ def replay_plan(scenario, traj: dict[str, Any]) -> np.ndarray:
 
     X, lam, ft = traj["X"], traj["lam"], traj["ft"]
     fb = push_forces_body(scenario, lam, ft)
-    pb = contact_points_body(X[: len(lam)])
+    pb = contact_points_body(traj["XF"])
     mid = None
     if traj["interpolation"] == "quadratic":
         mid = (push_forces_body(scenario, traj["lam_c"], traj["ft_c"]), contact_points_body(traj["XC"]))
@@ -130,7 +141,7 @@ def validate(mpcc: MPCC, x: np.ndarray, with_fidelity: bool = True) -> dict[str,
     if mpcc.meta.get("kind") == "pushing":
         sc = mpcc.meta["scenario"]
         traj = pushing_trajectory(mpcc, x)
-        m |= contact_metrics(sc, traj["X"], traj["lam"], traj["ft"], mpcc.meta["dt"])
+        m |= contact_metrics(sc, traj["X"], traj["lam"], traj["ft"], mpcc.meta["dt"], traj["XF"])
         if "XC" in traj:  # the midpoints carry contact conditions of their own
             mid = contact_metrics(sc, traj["XC"], traj["lam_c"], traj["ft_c"], mpcc.meta["dt"])
             m |= {k: max(m[k], v) for k, v in mid.items()}

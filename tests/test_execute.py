@@ -91,3 +91,17 @@ def test_bad_execute_input_is_exit_2_and_writes_nothing(tmp_path, rotate_plan):
         r = run("execute", str(rotate_plan), *args)
         assert r.returncode == 2 and msg in r.stderr and "Traceback" not in r.stderr, r.stderr
     assert sorted(p.name for p in rotate_plan.iterdir()) == before
+
+
+def test_an_euler_plan_is_pushed_not_kicked(tmp_path):
+    # Oracle: Drake, which moves the pusher as planned and knows nothing of the force plan. A
+    # plan whose force acts where a standing pusher only touches the slider (contact written
+    # at the start of each Euler step) ends 142 mm away on the seed task; with the contact at
+    # the end of the step the pusher moves the slider itself.
+    out = tmp_path / "seed"
+    r = run("solve", "seed", "--out", str(out))
+    assert r.returncode == 0, r.stdout + r.stderr
+    r = run("execute", str(out))
+    assert r.returncode in (0, 1), r.stdout + r.stderr
+    (o,) = json.loads((out / "execution.json").read_text())["outcomes"]
+    assert o["error_pos"] < 0.02 and o["max_penetration"] < 1e-3, o

@@ -284,7 +284,7 @@ def test_osqp_and_clarabel_subproblems_match_cvxpy(case):
     assert _qp_objective(pat, args, clar, rho) == pytest.approx(f_ref, rel=1e-6, abs=1e-9)
     np.testing.assert_allclose(clar.d, ref.d, atol=1e-3)
     assert clar.slack == pytest.approx(ref.slack, abs=1e-5)
-    osqp_res = OsqpQP(pat, {"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iter": 50000}).solve(*args, elastic=True, rho=rho)
+    osqp_res = OsqpQP(pat, {"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iter": 200000}).solve(*args, elastic=True, rho=rho)
     assert osqp_res.status in ("solved", "solved_inaccurate", "max_iter")
     assert _qp_objective(pat, args, osqp_res, rho) == pytest.approx(f_ref, rel=1e-3, abs=1e-6)
 

@@ -101,9 +101,9 @@ def _plant(mpcc, x, check: str, size: float):
         return set_block(mpcc, x, "lam", (2, 1), size / 0.05)
     if check == "cone":  # tangential force with no normal force
         return set_block(mpcc, x, "ft", (2, 1), size)
-    if check == "slip":  # 1 N on the left side while the pusher slides along it
-        bad = set_block(mpcc, x, "X", (4, slice(3, 5)), [-0.05, 0.0])
-        bad = set_block(mpcc, bad, "X", (4, 9), size / h)
+    if check == "slip":  # 1 N on the left side in step 4, while the pusher slides along it at x_5
+        bad = set_block(mpcc, x, "X", (5, slice(3, 5)), [-0.05, 0.0])
+        bad = set_block(mpcc, bad, "X", (5, 9), size / h)
         return set_block(mpcc, bad, "lam", (4, 1), 1.0)
     if check == "goal_excess":  # the final pose outside its tolerance box
         tol = mpcc.meta["scenario"].goal_tolerance[0]

@@ -1,9 +1,9 @@
 """The pushing task as an MPCC: Euler direct transcription or Hermite-Simpson collocation.
 
 Contact model (exact for any convex polygon; a point that satisfies it with zero
-relaxation is physically valid), at every contact point c (Euler: knots 0..N-1, where the
-forces act over [t_n, t_{n+1}]; collocation: knots 0..N and interval midpoints, forces
-linear in time between knots), for every side k:
+relaxation is physically valid), at every contact point c (Euler: the force of step n,
+acting over [t_n, t_{n+1}], at the configuration x_{n+1}; collocation: knots 0..N and
+interval midpoints, forces linear in time between knots), for every side k:
 
     lambda_k >= 0,  |f_k| <= mu_p lambda_k                        (friction cone)
     gap_k >= |d_k|,  gap_k >= |c_k| - L_k/2                      (gap_k = 0  <=>  on segment k)
@@ -58,10 +58,18 @@ At a collocation midpoint the contact force is the mean of the two knot forces; 
 are written per knot force, ``lambda_n perp gap_c`` and ``lambda_{n+1} perp gap_c`` (the same
 condition, as both are >= 0, without redundant sign rows that make the relaxed NLP degenerate).
 
-Dynamics. Euler (seed IV.A), with friction implicit in velocity::
+Dynamics. Euler (seed IV.A), with friction implicit in velocity and the contact at the end
+of the step::
 
     q_{n+1}  = q_n + h v_n,               p_{n+1} = p_n + h vp_n
-    v_{n+1}  = v_n + h a_s(q_n, F_n; friction(v_{n+1})),   vp_{n+1} = vp_n + h u_n
+    v_{n+1}  = v_n + h a_s(q_{n+1}, F_n; friction(v_{n+1})),   vp_{n+1} = vp_n + h u_n
+
+with F_n's complementarity, cone and no-slip rows written at x_{n+1}, as time-stepping
+methods impose contact at the new configuration. With the seed's contact at x_n
+(``euler_contact="start"``: ``a_s(q_n, F_n; ...)`` with the friction's lever arms at q_{n+1},
+rows at x_n) the force of a step is checked only where the step starts, so the optimiser
+kicks the slider with a standing pusher; such plans are still the better start for
+collocation (docs/modelling.md).
 
 Hermite-Simpson collocation, separated form, on intervals of lengths ``h_n`` (``mesh``;
 default N equal ones). Knots n = 0..N carry states x_n, controls u_n and forces F_n; the
@@ -103,6 +111,8 @@ Transcription = Literal["euler", "collocation"]
 Friction = Literal["seed", "complementarity"]
 TRANSCRIPTIONS = ("euler", "collocation")
 FRICTIONS = ("seed", "complementarity")
+EulerContact = Literal["end", "start"]
+EULER_CONTACTS = ("end", "start")
 DEFAULT_SMOOTHING = {"euler": "sqrt", "collocation": "huber"}  # measured choices, see module docstring
 
 
@@ -173,12 +183,15 @@ def build(
     speed_smoothing: float = SPEED_SMOOTHING,
     smoothing: str | None = None,
     mesh: np.ndarray | None = None,
+    euler_contact: EulerContact = "end",
 ) -> MPCC:
     """Build the pushing MPCC of a scenario. ``guess`` overrides blocks of the start point;
     ``speed_smoothing`` is delta (m/s) of the seed friction's ``|v|_delta`` and ``smoothing``
     its shape (``"sqrt"`` or ``"huber"``; default per transcription, ``DEFAULT_SMOOTHING``).
     ``mesh`` (collocation only) gives the N interval lengths h_n (s, summing to the horizon);
-    default: N equal intervals."""
+    default: N equal intervals. ``euler_contact`` (Euler only): where step n's force acts and
+    meets its contact rows, ``"end"`` (x_{n+1}, default) or ``"start"`` (x_n, the seed's; the
+    start point :func:`study.api.solve` builds for collocation)."""
     if not speed_smoothing > 0:
         raise ValueError(f"speed_smoothing: must be > 0 m/s, got {speed_smoothing!r}")
     smoothing = DEFAULT_SMOOTHING.get(transcription, "sqrt") if smoothing is None else smoothing
@@ -188,6 +201,8 @@ def build(
         raise ValueError(f"transcription: {transcription!r} is not one of {TRANSCRIPTIONS}")
     if friction not in FRICTIONS:
         raise ValueError(f"friction: {friction!r} is not one of {FRICTIONS}")
+    if euler_contact not in EULER_CONTACTS:
+        raise ValueError(f"euler_contact: {euler_contact!r} is not one of {EULER_CONTACTS}")
     colloc = transcription == "collocation"
     if mesh is not None:
         hs = np.asarray(mesh, float).ravel()
@@ -282,11 +297,13 @@ def build(
             # friction of step n opposes v_{n+1}
             fdir = friction_link(n, xn1, at_rest=n == N - 1 and scenario.rest_at_goal)
             # accelerations: push force at q_n, friction with lever arms at q_{n+1}
-            a = model.acceleration(xn, U[n, :].T, LAM[n, :].T, FT[n, :].T, fdir, x_fric=xn1)
+            # the contact force of step n acts at x_{n+1} (or x_n) and meets its contact rows there
+            xf = xn1 if euler_contact == "end" else xn
+            a = model.acceleration(xf, U[n, :].T, LAM[n, :].T, FT[n, :].T, fdir, x_fric=xn1)
             C.tag = f"dynamics[{n}]"
             C.eq(xn1[0:5] - (xn[0:5] + h * xn[5:10]))
             C.eq(xn1[5:10] - (xn[5:10] + h * a))
-            contact(n, xn, LAM[n, :].T, FT[n, :].T)
+            contact(n, xf, LAM[n, :].T, FT[n, :].T)
         for n in range(N + 1):
             outside(n, xs[n])
     else:
@@ -365,6 +382,7 @@ def build(
             "mesh": hs,
             "times": np.r_[0.0, np.cumsum(hs)],
             "force_interpolation": "quadratic" if colloc else "previous",
+            "euler_contact": None if colloc else euler_contact,
             "speed_smoothing": speed_smoothing,
             "smoothing": smoothing if friction == "seed" else None,
             "row_labels": C.rows,
