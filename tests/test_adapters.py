@@ -45,3 +45,11 @@ def test_each_backend_solves_bard1_whose_start_is_not_the_solution(name):
     rec = solve(mpcc, solver=name, schedule="scholtes", time_limit=120)
     assert rec.success, rec.summary()
     assert rec.objective == pytest.approx(17.0, abs=1e-4)
+
+
+@pytest.mark.parametrize("backend", ["casadi-sqp", "casadi-sqp-qrqp"])
+def test_casadi_sqpmethod_peer_on_hs71(backend, hs71):
+    nlp = hs71
+    res = solvers.get(backend).solve(nlp, nlp.x0, nlp.p_value)
+    assert res.status == "converged"
+    assert res.objective == pytest.approx(17.0140173, rel=1e-6)

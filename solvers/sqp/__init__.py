@@ -1,14 +1,14 @@
 """``sqp``: the hand-written sparse SQP (``solvers.sqp.method``) behind the uniform backend signature.
 
-Options (``DEFAULTS`` in ``solvers.sqp.method``): ``hessian = "exact" | "block-bfgs" | "bfgs"``,
-``negative_curvature = "mirror" | "clip"``, ``mirror_scale``, ``block_max``,
-``large_blocks = "gershgorin" | "shift" | "elements"``, ``element_max``, ``augment_equalities``, ``hessian_multiplier_cap``,
-``trust_radius``, ``qp_projection``, ``qp_resolves``, ``prox_increase``,
-``second_order_correction = "qp" | "projection" | "off"``, ``steering_weight``, ``elastic_weight``,
-``qp = "osqp" | "clarabel" | "cvxpy"``, tolerances ``tol_pr, tol_du, tol_comp``, limits ``max_iter``,
-``max_cpu_time`` (s), ``penalty_rule = "descent-decay" | "descent" | "multipliers"``,
-``globalization = "merit" | "filter"``, the OSQP stall rule ``qp_stalls, qp_skip, qp_require_polish`` and the
-``qp_fallback`` (Clarabel), line-search parameters, extra ``osqp`` settings.
+Options (``DEFAULTS`` in ``solvers.sqp.method``): tolerances ``tol_pr, tol_du, tol_comp`` and
+the acceptable level, limits ``max_iter``, ``max_cpu_time`` (s); the Hessian model's
+``block_max``, ``hessian_floor``, ``mirror_scale``, ``augment_equalities``,
+``hessian_multiplier_cap`` and proximal term ``prox_*``; the QP: ``qp = "osqp" | "clarabel"``,
+``qp_eps_min``, ``qp_eps_max``, ``qp_projection``, the fallback ``qp_fallback`` (Clarabel) with
+the OSQP stall rule ``qp_stalls, qp_skip, qp_require_polish`` and extra ``osqp`` settings; the
+penalty ``penalty_*``, elastic QP ``elastic_limit``, ``elastic_weight``, ``steering_weight``;
+the line search ``armijo``, ``backtrack``, ``min_step``, ``max_line_search_failures`` and
+``second_order_correction = "qp" | "projection" | "off"``.
 """
 
 from __future__ import annotations

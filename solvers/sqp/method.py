@@ -1,25 +1,23 @@
-"""A sparse, globalised SQP method: exact (convexified) or block / dense damped-BFGS Hessians, OSQP subproblems,
-an l1 merit function with backtracking and second-order correction, and an elastic QP.
+"""A sparse, globalised SQP method: the exact Hessian convexified block by block, OSQP subproblems
+(Clarabel as fallback), an l1 merit function with backtracking and second-order correction, and an
+elastic QP.
 
 For ``min f(x) s.t. lbg <= g(x) <= ubg, lbx <= x <= ubx`` (CasADi's NLP form) iterate:
 
 1. Hessian model ``B``: ``H = hess_x (f + lam_g' g)`` convexified per Hessian block
-   (``hessian="exact"``: negative eigenvalues mirrored and scaled, ``mirror_scale |w|``, or
-   with ``negative_curvature="clip"`` raised to the floor), a Powell-damped BFGS matrix per block
-   (``"block-bfgs"``, started from the convexified exact blocks), or one dense damped BFGS
-   matrix (``"bfgs"``). ``hessian_multiplier_cap`` clips the ``lam_g`` used in ``H`` (a bounded
+   (negative eigenvalues mirrored and scaled, ``mirror_scale |w|``, at least
+   ``hessian_floor``). ``hessian_multiplier_cap`` clips the ``lam_g`` used in ``H`` (a bounded
    ``B``, as the l1-merit SQP theory assumes; the KKT test uses the true multipliers).
    With ``augment_equalities`` (default) each small block first gets ``rho_b A_b'A_b``, ``A_b``
    the equality rows lying inside it (``ConvexifiedHessian.attach_rows``): the QP's solution is
    unchanged, only the curvature in those rows' null space is modified, and the QP's
-   multipliers are corrected by ``rho J d``. Components larger than ``block_max`` get a
-   Gershgorin shift (``large_blocks="gershgorin"``), an inertia-tested ``tau I`` (``"shift"``)
-   or the element-by-element modification of ``ElementBlocks`` (``"elements"``).
+   multipliers are corrected by ``rho J d``. Components larger than ``block_max`` get the
+   per-variable Gershgorin shift to diagonal dominance.
 2. QP (``solvers.sqp.qp``): the step ``d`` and multipliers ``y`` of the linearised problem;
    the OSQP tolerance is tightened with the KKT residual, ``eps = clip(0.1 r, eps_min, eps_max)``.
    OSQP meets eps in absolute residuals, so with ``qp_projection`` (default) a least-norm
    correction puts the equality rows and the rows the step violates back on their bounds
-   (``_project_linearised``); ``qp_resolves`` re-solves at eps/100 instead (default off).
+   (``_project_linearised``).
    An OSQP solve that does not end ``solved`` (ADMM stalls on these degenerate QPs), or with
    ``qp_require_polish`` ends ``solved`` but unpolished, is re-solved by Clarabel
    (``qp_fallback``; the trace records ``qp_fallback_from``, ``"unpolished"`` for the latter).
@@ -40,10 +38,8 @@ For ``min f(x) s.t. lbg <= g(x) <= ubg, lbx <= x <= ubx`` (CasADi's NLP form) it
    ``QP_SKIP_GROWTH`` x ``qp_skip``), and a clean OSQP solve resets it.
    If the QP is infeasible, fails, or its multipliers exceed ``elastic_limit``, the elastic
    QP (l1-relaxed rows, weight rho = nu) is solved instead; it always has a solution.
-3. Penalty (``_penalty_update``): by default ``nu >= margin (grad f'd + d'Bd/2) / (0.9 |c|_1)``
-   (Nocedal & Wright 18.36), so the step descends the merit, and halved while that holds
-   (``"descent-decay"``); or monotone, from the step (``"descent"``) or from the QP
-   multipliers, ``nu >= margin |y_g|_inf`` (``"multipliers"``, N&W 18.3);
+3. Penalty (``_penalty_update``): ``nu >= margin (grad f'd + d'Bd/2) / (0.9 |c|_1)``
+   (Nocedal & Wright 18.36), so the step descends the merit, and halved while that holds;
    in elastic mode by steering (Byrd, Nocedal & Waltz 2008): nu x10 (at most 3 times per
    iteration) until the step removes a tenth of the linearised violation that the
    feasibility QP (``min d'Bd/2 + steering_weight |slack|_1``) shows removable. With the
@@ -62,9 +58,6 @@ For ``min f(x) s.t. lbg <= g(x) <= ubg, lbx <= x <= ubx`` (CasADi's NLP form) it
    100x (an inexact QP step need not descend) and the proximal term raised (shorter steps),
    at most ``max_line_search_failures`` times in a row; then the
    run stops with ``raw_status="line search failed"``. No step is taken without the test.
-   With ``globalization="filter"`` the trial points are tested by the Waechter-Biegler filter
-   instead (``StepTest``); when the filter rejects every step length, the same step is
-   searched with the merit test and the filter is reset.
    The proximal term ``mu`` is divided by 10 after a full step and multiplied by
    ``prox_increase`` (3) after a backtracked one (with 10, half the steps backtracked on the
    seed task pushed ``mu`` to its cap).
@@ -94,8 +87,8 @@ from typing import Any
 import numpy as np
 
 from problems.mpcc import NLP
-from solvers.sqp.hessian import LARGE_BLOCKS, AugmentedHessian, BlockBFGS, ConvexifiedHessian, DampedBFGS
-from solvers.sqp.qp import ClarabelQP, CvxpyQP, OsqpQP, Pattern, QPResult
+from solvers.sqp.hessian import ConvexifiedHessian
+from solvers.sqp.qp import ClarabelQP, OsqpQP, Pattern, QPResult
 
 DEFAULTS: dict[str, Any] = {
     "max_iter": 1000,
@@ -103,18 +96,13 @@ DEFAULTS: dict[str, Any] = {
     "tol_pr": 1e-8,
     "tol_du": 1e-6,
     "tol_comp": 1e-8,
-    "hessian": "exact",  # or "bfgs"
-    "qp": "osqp",  # or "clarabel", "cvxpy"
-    "globalization": "merit",  # "merit" (l1 merit, Armijo) or "filter" (Waechter-Biegler filter; merit as fallback)
+    "qp": "osqp",  # or "clarabel"
     "armijo": 1e-4,
     "backtrack": 0.5,
     "min_step": 1e-8,
-    "trust_radius": np.inf,  # initial l_inf bound on the step (inf: line search only)
-    "trust_radius_min": 1e-6,
     "second_order_correction": "qp",  # "projection" (least-norm, one sparse LU), "qp" (re-solve the QP) or "off"
     "max_line_search_failures": 4,
     "penalty_init": 1.0,
-    "penalty_rule": "descent-decay",  # or "descent", "multipliers" (see _penalty_update)
     "penalty_margin": 1.5,
     "penalty_max": 1e12,
     "elastic_limit": 1e8,
@@ -122,19 +110,12 @@ DEFAULTS: dict[str, Any] = {
     "elastic_weight": 1.0,  # least l1 weight nu of the elastic QP's slacks (SNOPT's "elastic weight" is 1e4)
     "qp_eps_max": 1e-4,
     "qp_eps_min": 1e-8,
-    "qp_eps_rel": 1.0,  # OSQP's eps_rel = this x eps (its test: residual <= eps_abs + eps_rel * norms)
-    "qp_resolves": 0,  # re-solves (eps x0.01 each) of a plain QP whose step leaves > 10 % of the linearised violation
     "qp_projection": True,  # remove the QP step's residual in the linearised rows by a least-norm correction
-    "bfgs_max_variables": 1500,
-    "convexify": "blocks",  # "blocks" (eigenvalues per Hessian block) or "augmented" (H + rho J_A'J_A + tau I)
-    "block_max": 64,  # Hessian components up to this size are convexified by eigenvalue modification
-    "element_max": 64,  # large_blocks="elements": most variables in one group of elements
-    "large_blocks": "gershgorin",  # components > block_max: "gershgorin" (per-variable shift), "shift" (tau I), "elements"
+    "block_max": 64,  # Hessian components up to this size are convexified by eigenvalue modification (larger: Gershgorin)
     "hessian_floor": 1e-8,  # smallest eigenvalue of a convexified block
     "hessian_multiplier_cap": np.inf,  # the Hessian model uses lam_g clipped to +-this (a bounded B; inf: off)
     "augment_equalities": True,  # add rho_b A_b'A_b (the block's own equality rows) before modifying eigenvalues
-    "negative_curvature": "mirror",  # a negative block eigenvalue w becomes max(s |w|, floor) ("mirror") or the floor ("clip")
-    "mirror_scale": 0.1,  # s: the mirrored curvature's scale (1: |w|, the full mirror)
+    "mirror_scale": 0.1,  # s: a negative block eigenvalue w becomes max(s |w|, hessian_floor) (1: the full mirror)
     "prox_init": 1e-2,  # proximal term mu I added to B: divided by 10 after a full step, x prox_increase after a short one
     "prox_min": 1e-8,
     "prox_increase": 3.0,  # factor on the proximal term after a backtracked step (a full step divides it by 10)
@@ -152,9 +133,6 @@ DEFAULTS: dict[str, Any] = {
 }
 QP_OK = ("solved", "solved_inaccurate")
 QP_SKIP_GROWTH = 16  # a skip period doubles while OSQP fails right after one, up to this many times qp_skip
-GAMMA_TH, GAMMA_F = 1e-5, 1e-5  # filter margins (Waechter & Biegler 2006)
-PENALTY_RULES = ("descent-decay", "descent", "multipliers")
-HESSIANS = ("exact", "block-bfgs", "bfgs")
 
 
 @dataclass
@@ -201,42 +179,19 @@ def _l1_violation(nlp: NLP, g: np.ndarray) -> float:
 
 @dataclass
 class StepTest:
-    """Acceptance of a trial point (objective ``ft``, l1 violation ``th``) at step length ``alpha``.
+    """Armijo acceptance of a trial point (objective ``ft``, l1 violation ``th``) on the merit
+    ``phi = f + nu |viol|_1``, with the directional derivative bound ``D``."""
 
-    ``"merit"``: Armijo on ``phi = f + nu |viol|_1`` with the directional derivative bound D.
-    ``"filter"`` (Waechter & Biegler 2006): the point must not be dominated by a filter entry
-    (``th > (1 - g) th_j`` and ``ft > f_j - g th_j``); if the switching condition
-    ``alpha (-grad'd)^2.3 > th_k^1.1`` holds and ``th_k <= theta_min``, Armijo on f (f-type step),
-    else a sufficient decrease of th or f against the current point (h-type: the caller adds
-    ``((1 - g) th_k, f_k - g th_k)`` to the filter). Returns ``(accepted, h_type)``.
-    """
-
-    f: float
-    viol: float
-    gd: float  # grad f' d
     phi0: float
     D: float
     nu: float
     armijo: float
-    filt: list
-    theta_max: float
-    theta_min: float
 
-    def __call__(self, mode: str, ft: float, th: float, alpha: float) -> tuple[bool, bool]:
+    def __call__(self, ft: float, th: float, alpha: float) -> bool:
         if not (np.isfinite(ft) and np.isfinite(th)):
-            return False, False
-        if mode == "merit":
-            phit = ft + self.nu * th
-            return phit <= self.phi0 + self.armijo * alpha * min(self.D, 0.0) and (
-                self.D < 0 or phit < self.phi0
-            ), False
-        g = GAMMA_TH
-        if th > self.theta_max or any(th > (1 - g) * tj and ft > fj - GAMMA_F * tj for tj, fj in self.filt):
-            return False, False
-        switching = self.gd < 0 and alpha * (-self.gd) ** 2.3 > self.viol**1.1
-        if switching and self.viol <= self.theta_min:
-            return ft <= self.f + self.armijo * alpha * self.gd, False
-        return th <= (1 - g) * self.viol or ft <= self.f - GAMMA_F * self.viol, True
+            return False
+        phit = ft + self.nu * th
+        return phit <= self.phi0 + self.armijo * alpha * min(self.D, 0.0) and (self.D < 0 or phit < self.phi0)
 
 
 class Timer:
@@ -253,16 +208,8 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
     for key in opts:
         if key not in DEFAULTS:
             raise ValueError(f"sqp option {key!r} is unknown; options are {sorted(DEFAULTS)}")
-    if opts["hessian"] not in HESSIANS:
-        raise ValueError(f"sqp option hessian: {opts['hessian']!r} is not one of {HESSIANS}")
     if opts["qp_fallback"] not in (None, "clarabel"):
         raise ValueError(f"sqp option qp_fallback: {opts['qp_fallback']!r} is not 'clarabel' or None")
-    if opts["penalty_rule"] not in PENALTY_RULES:
-        raise ValueError(f"sqp option penalty_rule: {opts['penalty_rule']!r} is not one of {PENALTY_RULES}")
-    if opts["globalization"] not in ("merit", "filter"):
-        raise ValueError(f"sqp option globalization: {opts['globalization']!r} is not 'merit' or 'filter'")
-    if opts["negative_curvature"] not in ("mirror", "clip"):
-        raise ValueError(f"sqp option negative_curvature: {opts['negative_curvature']!r} is not 'mirror' or 'clip'")
     if opts["second_order_correction"] not in ("projection", "qp", "off"):
         raise ValueError(
             f"sqp option second_order_correction: {opts['second_order_correction']!r} is not 'projection', 'qp' or 'off'"
@@ -274,21 +221,17 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         raise ValueError(f"sqp option prox_increase: {opts['prox_increase']!r} must be >= 1")
     if not float(opts["hessian_multiplier_cap"]) > 0:
         raise ValueError(f"sqp option hessian_multiplier_cap: {opts['hessian_multiplier_cap']!r} must be > 0")
-    if opts["large_blocks"] not in LARGE_BLOCKS:
-        raise ValueError(f"sqp option large_blocks: {opts['large_blocks']!r} is not one of {', '.join(LARGE_BLOCKS)}")
-    for key in ("block_max", "element_max"):
-        if not int(opts[key]) >= 1:
-            raise ValueError(f"sqp option {key}: {opts[key]!r} must be >= 1")
+    if not int(opts["block_max"]) >= 1:
+        raise ValueError(f"sqp option block_max: {opts['block_max']!r} must be >= 1")
     if opts["qp_require_polish"] not in (True, False, "auto"):
         raise ValueError(f"sqp option qp_require_polish: {opts['qp_require_polish']!r} is not True, False or 'auto'")
-    if opts["qp"] not in ("osqp", "clarabel", "cvxpy"):
-        raise ValueError(f"sqp option qp: {opts['qp']!r} is not 'osqp', 'clarabel' or 'cvxpy'")
+    if opts["qp"] not in ("osqp", "clarabel"):
+        raise ValueError(f"sqp option qp: {opts['qp']!r} is not 'osqp' or 'clarabel'")
     t_start = time.perf_counter()
     deadline = time.process_time() + float(opts["max_cpu_time"])  # CPU s of this process
     F = nlp.functions
     n, m = nlp.nx, nlp.ng
     timer = Timer()
-    exact = opts["hessian"] in ("exact", "block-bfgs")  # the sparse block models (else: dense BFGS)
 
     def timed(key, fn, *a, **kw):
         t0 = time.perf_counter()
@@ -300,52 +243,28 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
     t0 = time.perf_counter()
     ckey = (
         "sqp",
-        opts["hessian"],
-        opts["convexify"],
         opts["qp"],
         opts["qp_fallback"],
-        opts["large_blocks"],
         int(opts["block_max"]),
-        int(opts["element_max"]),
         float(opts["hessian_floor"]),
-        opts["negative_curvature"],
         float(opts["mirror_scale"]),
         bool(opts["augment_equalities"]),
-        float(opts["qp_eps_rel"]),
         repr(sorted(opts["osqp"].items())),
     )
     if ckey not in nlp.cache:
         import scipy.sparse as sp
 
         jp = F.jacobian(nlp.x0, p) if m else sp.csc_matrix((0, n))
-        if exact and opts["convexify"] == "blocks":
-            model = ConvexifiedHessian(
-                F.hessian(nlp.x0, p, 1.0, np.zeros(m)),
-                block_max=int(opts["block_max"]),
-                floor=float(opts["hessian_floor"]),
-                large=opts["large_blocks"],
-                negative=opts["negative_curvature"],
-                mirror_scale=float(opts["mirror_scale"]),
-                supports=F.hessian_supports() if opts["large_blocks"] == "elements" else None,
-                element_max=int(opts["element_max"]),
-            )
-            rows, cols = model.rows, model.cols
-            if opts["augment_equalities"] and m:
-                model.attach_rows(jp, nlp.lbg == nlp.ubg)
-        elif exact and opts["hessian"] == "block-bfgs":
-            raise ValueError("sqp option hessian='block-bfgs' needs convexify='blocks'")
-        elif exact:
-            model = AugmentedHessian(F.hessian(nlp.x0, p, 1.0, np.zeros(m)), jp)
-            rows, cols = model.rows, model.cols
-        else:
-            model = None
-            rows, cols = np.triu_indices(n)
-        pattern = Pattern(rows, cols, jp)
-        qp = {
-            "osqp": lambda: OsqpQP(pattern, opts["osqp"], float(opts["qp_eps_rel"])),
-            "cvxpy": lambda: CvxpyQP(pattern),
-            "clarabel": lambda: ClarabelQP(pattern),
-        }[opts["qp"]]()
+        model = ConvexifiedHessian(
+            F.hessian(nlp.x0, p, 1.0, np.zeros(m)),
+            block_max=int(opts["block_max"]),
+            floor=float(opts["hessian_floor"]),
+            mirror_scale=float(opts["mirror_scale"]),
+        )
+        if opts["augment_equalities"] and m:
+            model.attach_rows(jp, nlp.lbg == nlp.ubg)
+        pattern = Pattern(model.rows, model.cols, jp)
+        qp = OsqpQP(pattern, opts["osqp"]) if opts["qp"] == "osqp" else ClarabelQP(pattern)
         fallback = ClarabelQP(pattern) if opts["qp"] == "osqp" and opts["qp_fallback"] == "clarabel" else None
         nlp.cache[ckey] = (pattern, qp, model, fallback)
     pattern, qp, model, fallback = nlp.cache[ckey]
@@ -359,17 +278,9 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
     g = timed("eval", F.constraints, x, p) if m else np.zeros(0)
     J = timed("eval", F.jacobian, x, p) if m else None
     jac_data = J.data if m else np.zeros(0)
-    bfgs = None if exact else DampedBFGS(n, max_variables=int(opts["bfgs_max_variables"]))
-    if opts["hessian"] == "block-bfgs":  # a fresh block model per run (the cached pattern is shared)
-        bfgs = model = BlockBFGS(model)
     nu = float(opts["penalty_init"])
-    radius = float(opts["trust_radius"])
     prox = float(opts["prox_init"])  # proximal term mu I (Levenberg-Marquardt): adapted by the line search
     ls_failures = 0
-    filt: list[tuple[float, float]] = []  # filter entries (violation, objective)
-    theta0 = _l1_violation(nlp, g) if m else 0.0
-    theta_max, theta_min = 1e4 * max(1.0, theta0), 1e-4 * max(1.0, theta0)
-    merit_fallbacks = 0
     eps_scale = 1.0  # QP tolerance factor: /100 after a failed line search, back x10 per full step
     warm = None
     trace: list[dict[str, float]] = []
@@ -388,9 +299,8 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
     retry = {False: False, True: False}  # the next OSQP solve of a variant is the first after a skip period
 
     require_polish = opts["qp_require_polish"]
-    if require_polish == "auto":  # exact QP solutions of the exact (block-convexified) model; not of a shifted one
-        conv = getattr(model, "conv", model)
-        require_polish = isinstance(conv, ConvexifiedHessian) and conv.big_index.size == 0
+    if require_polish == "auto":  # exact QP solutions of the block-convexified model; not of a shifted one
+        require_polish = model.big_index.size == 0
 
     def row_rho() -> np.ndarray | None:
         """rho per constraint row of the current row augmentation (None: not augmented)."""
@@ -399,7 +309,7 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
     def solve_qp(p_data, lg, ug, elastic=False, eps=None, q=None, rho=None) -> QPResult:
         q = grad if q is None else q
         rho = nu if rho is None else rho
-        args = (p_data, q, jac_data, lg, ug, np.maximum(nlp.lbx - x, -radius), np.minimum(nlp.ubx - x, radius))
+        args = (p_data, q, jac_data, lg, ug, nlp.lbx - x, nlp.ubx - x)
 
         def run_fallback(from_status: str) -> QPResult | None:
             nonlocal fallbacks
@@ -441,8 +351,6 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         rho_rows = row_rho()
         if rho_rows is not None and m and np.all(np.isfinite(res.d)):
             res.y_g = res.y_g + rho_rows * (J @ res.d)  # the multipliers of the QP without rho |A d|^2
-        if isinstance(model, AugmentedHessian) and np.all(np.isfinite(res.d)):
-            res.y_g, res.y_x = model.true_multipliers(res.y_g, res.y_x, J @ res.d if m else np.zeros(0), res.d)
         return res
 
     def aug_curvature(d: np.ndarray) -> float:
@@ -481,29 +389,10 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         # ------------------------------------------------------------ Hessian model
         try:
             lam_h = np.clip(lam_g, -opts["hessian_multiplier_cap"], opts["hessian_multiplier_cap"])
-            if exact and opts["convexify"] == "blocks":
-                parts = None
-                if model.elements is not None:  # one evaluation per colour of element groups, then f
-                    parts = [
-                        timed("eval", F.hessian, x, p, sg, lam_h * mk).data for sg, mk in model.elements.evaluations
-                    ]
-                    h_data = np.sum(parts, axis=0)
-                else:
-                    h_data = timed("eval", F.hessian, x, p, 1.0, lam_h).data
-                aug = opts["augment_equalities"] and m and opts["hessian"] == "exact"
-                kw = {"J_data": jac_data} if aug else {}
-                p_data = pattern.p_values(timed("convexify", model.values, h_data, prox, parts=parts, **kw))
-                tau = model.tau
-            elif exact:
-                H = timed("eval", F.hessian, x, p, 1.0, lam_h)
-                act = nlp.lbg == nlp.ubg  # equality rows hold in every QP: the augmentation leaves the step exact
-                act_x = nlp.lbx == nlp.ubx
-                p_data = pattern.p_values(timed("convexify", model.values, H.data, jac_data, act, act_x, prox))
-                tau = model.tau
-            else:
-                tau = 0.0
-                r, c = np.triu_indices(n)
-                p_data = pattern.p_values(bfgs.B[r, c] + prox * (r == c))
+            h_data = timed("eval", F.hessian, x, p, 1.0, lam_h).data
+            kw = {"J_data": jac_data} if opts["augment_equalities"] and m else {}
+            p_data = pattern.p_values(timed("convexify", model.values, h_data, prox, **kw))
+            tau = model.tau
         except np.linalg.LinAlgError as exc:
             status, raw = "error", f"convexification failed: {exc}"
             break
@@ -536,24 +425,10 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         # ------------------------------------------------------------ QP accuracy
         # OSQP meets eps in the residuals, so the step may violate the linearised rows by up to
         # eps each: near feasibility that is more than the violation itself, and the merit
-        # rejects the step. With qp_resolves, re-solve the plain QP more accurately until the
-        # step removes 90 % of the linearised violation (or eps reaches qp_eps_min); with
-        # qp_projection (the default), correct the step by a least-norm projection.
+        # rejects the step. With qp_projection (the default), correct the step by a least-norm
+        # projection.
         viol = _l1_violation(nlp, g)
         viol_lin = _l1_violation(nlp, g + J @ res.d) if m else 0.0
-        resolves = 0
-        while (
-            not elastic
-            and resolves < int(opts["qp_resolves"])
-            and eps > opts["qp_eps_min"]
-            and viol_lin > 0.1 * viol + 0.1 * opts["tol_pr"]
-        ):
-            eps = max(0.01 * eps, float(opts["qp_eps_min"]))
-            again = solve_qp(p_data, lg, ug, eps=eps)
-            resolves += 1
-            if again.status not in QP_OK or not np.all(np.isfinite(again.d)):
-                break
-            res, viol_lin = again, _l1_violation(nlp, g + J @ again.d)
         if opts["qp_projection"] and m and viol_lin > 0.0:
             d_proj = _project_linearised(nlp, g, J, res.d)
             v_proj = _l1_violation(nlp, g + J @ d_proj)
@@ -563,58 +438,44 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         # ------------------------------------------------------------ penalty and merit
         nu_merit = nu
         if m and not elastic:
-            nu_merit = min(
+            nu = nu_merit = min(
                 _penalty_update(nu, opts, res, grad, d, p_data, pattern, max(viol - viol_lin, 0.0), aug_curvature(d)),
                 opts["penalty_max"],
             )
-            if opts["globalization"] == "merit":
-                nu = nu_merit  # with the filter, nu is only the elastic QP's weight (and steering's)
         phi0 = f + nu_merit * viol
         D = float(grad @ d) - nu_merit * (viol - viol_lin)
         # ------------------------------------------------------------ line search
-        check = StepTest(f, viol, float(grad @ d), phi0, D, nu_merit, float(opts["armijo"]), filt, theta_max, theta_min)
-        accepted, soc_used, h_type = False, False, False
+        check = StepTest(phi0, D, nu_merit, float(opts["armijo"]))
+        accepted, soc_used = False, False
         xt = ft = gt = None
-
-        for mode in ("filter", "merit") if opts["globalization"] == "filter" else ("merit",):
-            alpha = 1.0
-            while alpha >= opts["min_step"]:
-                xt = np.clip(x + alpha * d, nlp.lbx, nlp.ubx)
-                ft, gt = eval_fg(xt)
-                accepted, h_type = check(
-                    mode, ft, _l1_violation(nlp, gt) if np.all(np.isfinite(gt)) else math.inf, alpha
-                )
-                if accepted:
-                    break
-                soc = opts["second_order_correction"]
-                if alpha == 1.0 and soc != "off" and m and np.isfinite(ft) and np.all(np.isfinite(gt)):
-                    if soc == "projection":  # least-norm: J_S ds = (g + J d - g(x + d))_S, one sparse LU
-                        d_soc = _soc_projection(nlp, x, g, gt, J, d, res.y_g, eps)
-                    else:  # the QP re-solved with the rows' curvature along d
-                        corr = gt - g - (J @ d)
-                        rs = solve_qp(p_data, lg - corr, ug - corr, elastic=elastic, eps=eps)
-                        d_soc = rs.d if rs.status in QP_OK and np.all(np.isfinite(rs.d)) else None
-                    if d_soc is not None:
-                        xs = np.clip(x + d_soc, nlp.lbx, nlp.ubx)
-                        fs, gs = eval_fg(xs)
-                        ok, h_s = check(mode, fs, _l1_violation(nlp, gs) if np.all(np.isfinite(gs)) else math.inf, 1.0)
-                        if ok:
-                            xt, ft, gt, d, accepted, soc_used, h_type = xs, fs, gs, d_soc, True, True, h_s
-                            break
-                alpha *= opts["backtrack"]
+        alpha = 1.0
+        while alpha >= opts["min_step"]:
+            xt = np.clip(x + alpha * d, nlp.lbx, nlp.ubx)
+            ft, gt = eval_fg(xt)
+            accepted = check(ft, _l1_violation(nlp, gt) if np.all(np.isfinite(gt)) else math.inf, alpha)
             if accepted:
                 break
-            if mode == "filter":
-                filt.clear()  # the filter blocked every step: fall back to the merit test, reset it
-                merit_fallbacks += 1
-        if accepted and h_type:
-            filt.append(((1 - GAMMA_TH) * viol, f - GAMMA_F * viol))
+            soc = opts["second_order_correction"]
+            if alpha == 1.0 and soc != "off" and m and np.isfinite(ft) and np.all(np.isfinite(gt)):
+                if soc == "projection":  # least-norm: J_S ds = (g + J d - g(x + d))_S, one sparse LU
+                    d_soc = _soc_projection(nlp, x, g, gt, J, d, res.y_g, eps)
+                else:  # the QP re-solved with the rows' curvature along d
+                    corr = gt - g - (J @ d)
+                    rs = solve_qp(p_data, lg - corr, ug - corr, elastic=elastic, eps=eps)
+                    d_soc = rs.d if rs.status in QP_OK and np.all(np.isfinite(rs.d)) else None
+                if d_soc is not None:
+                    xs = np.clip(x + d_soc, nlp.lbx, nlp.ubx)
+                    fs, gs = eval_fg(xs)
+                    if check(fs, _l1_violation(nlp, gs) if np.all(np.isfinite(gs)) else math.inf, 1.0):
+                        xt, ft, gt, d, accepted, soc_used = xs, fs, gs, d_soc, True, True
+                        break
+            alpha *= opts["backtrack"]
         if not accepted:
             ls_failures += 1
             trace.append(
                 _row(it, f, phi0, 0.0, nu, tau, res, elastic, False, timer, tt0, t_it)
                 | _step_info(first_status, D, viol, d)
-                | {"viol1_lin": viol_lin, "qp_resolves": resolves}
+                | {"viol1_lin": viol_lin}
             )
             if ls_failures > int(opts["max_line_search_failures"]):
                 if acceptable and int(opts["acceptable_iter"]) > 0:  # no descent left at an acceptable point
@@ -635,9 +496,6 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
             else min(float(opts["prox_increase"]) * prox, float(opts["prox_max"]))
         )
         eps_scale = min(10 * eps_scale, 1.0) if alpha == 1.0 else eps_scale
-        if np.isfinite(radius):  # l_inf trust region: grow after a full step, shrink to the accepted one
-            step_inf = float(np.max(np.abs(d), initial=0.0))
-            radius = 2.0 * radius if alpha == 1.0 else max(alpha * step_inf, float(opts["trust_radius_min"]))
         # ------------------------------------------------------------ accept the step
         step = alpha if not soc_used else 1.0
         grad_new = timed("eval", F.gradient, xt, p)
@@ -655,10 +513,6 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
             lam_g, lam_x = (y_g.copy(), y_x.copy()) if better else blend
         else:
             lam_g, lam_x = blend
-        if bfgs is not None:  # dense or block BFGS: the secant pair with the new multipliers
-            gl_new = grad_new + (J_new.T @ lam_g if m else 0.0)
-            gl_old = grad + (J.T @ lam_g if m else 0.0)
-            bfgs.update(xt - x, gl_new - gl_old)
         warm = (d, np.r_[y_g, y_x])
         x, f, g, grad = xt, ft, gt, grad_new
         if m:
@@ -666,7 +520,7 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         trace.append(
             _row(it, f, phi0, step, nu, tau, res, elastic, soc_used, timer, tt0, t_it)
             | _step_info(first_status, D, viol, d)
-            | {"viol1_lin": viol_lin, "qp_resolves": resolves}
+            | {"viol1_lin": viol_lin}
         )
     total = time.perf_counter() - t_start
     timings = dict(timer.t)
@@ -688,7 +542,6 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         "kkt": kkt,
         "penalty": nu,
         "qp_fallbacks": fallbacks,
-        "merit_fallbacks": merit_fallbacks,
     }
 
 
@@ -763,33 +616,20 @@ def _step_info(first_status: str, D: float, viol: float, d: np.ndarray) -> dict:
 def _penalty_update(
     nu, opts, res: QPResult, grad, d, p_data, pattern: Pattern, viol: float, aug_curvature: float = 0.0
 ) -> float:
-    """The l1 penalty after a (non-elastic) QP step.
+    """The l1 penalty after a (non-elastic) QP step: ``nu <- max(nu_d, nu / 2, penalty_init)``.
 
-    ``nu_y = margin |y_g|_inf`` from the QP multipliers (exactness of the l1 merit, N&W 18.3);
     ``nu_d = margin (grad'd + d'Bd/2) / ((1 - 0.1) |c|_1)`` (N&W 18.36): with ``nu >= nu_d``
-    the step descends the merit, ``D <= -d'Bd/2 - 0.1 nu |c|_1``.
-
-    * ``"multipliers"``: ``nu <- max(nu, nu_y)`` (monotone);
-    * ``"descent"``: ``nu <- max(nu, nu_d)`` (monotone);
-    * ``"descent-decay"`` (default): ``nu <- max(nu_d, nu / 2, penalty_init)``. Near-degenerate
-      rows (relaxed complementarity, the friction links at rest) make the QP's ``y`` and
-      ``d'Bd`` spike for a few iterations; a monotone penalty then stays at 1e5 ... 1e8 and
-      every later step that trades objective for second-order violation fails the merit
-      test. Measured on the hexagon's first stage: the multiplier rule reached nu = 7e7 in
-      13 iterations; the monotone ``"descent"`` rule stalled at objective 0.2099 with
-      nu = 1.1e5 (Ipopt's stage optimum is 0.1703), where ``"descent-decay"`` went on to
-      0.186 in 60 iterations. Halving the penalty while the step still descends the merit
-      lets it come back down.
+    the step descends the merit, ``D <= -d'Bd/2 - 0.1 nu |c|_1``. Near-degenerate rows
+    (relaxed complementarity, the friction links at rest) make the QP's ``y`` and ``d'Bd``
+    spike for a few iterations; a monotone penalty (``max(nu, nu_d)``, or N&W 18.3's
+    ``margin |y_g|_inf``) then stays large and every later step that trades objective for
+    second-order violation fails the merit test (docs/decisions.md). Halving the penalty
+    while the step still descends the merit lets it come back down.
     """
-    rule = opts["penalty_rule"]
-    if rule == "multipliers":
-        return max(nu, opts["penalty_margin"] * float(np.max(np.abs(res.y_g), initial=0.0)))
     nu_d = 0.0
     if viol > 0.0:
         dBd = float(d @ pattern.hess_times(p_data, d)) - aug_curvature
         nu_d = opts["penalty_margin"] * max(float(grad @ d) + 0.5 * max(dBd, 0.0), 0.0) / (0.9 * viol)
-    if rule == "descent":
-        return max(nu, nu_d)
     return max(nu_d, 0.5 * nu, float(opts["penalty_init"]))
 
 

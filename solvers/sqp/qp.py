@@ -121,9 +121,8 @@ _OSQP_STATUS = {
 class OsqpQP:
     """The subproblem through OSQP 1.x: set up once per variant, then updated in place."""
 
-    def __init__(self, pattern: Pattern, settings: dict | None = None, eps_rel_factor: float = 1.0) -> None:
+    def __init__(self, pattern: Pattern, settings: dict | None = None) -> None:
         self.pat = pattern
-        self.eps_rel_factor = float(eps_rel_factor)  # solve(eps=e) sets eps_abs = e, eps_rel = factor * e
         self.settings = {
             "verbose": False,
             "polishing": True,
@@ -193,7 +192,7 @@ class OsqpQP:
             Ax = np.r_[a_data, self._slack_fill] if elastic else a_data
             prob.update(q=q_full, l=lo, u=hi, Px=p_data, Ax=Ax)
         if eps is not None and eps != self.eps.get(elastic):
-            prob.update_settings(eps_abs=eps, eps_rel=self.eps_rel_factor * eps)
+            prob.update_settings(eps_abs=eps, eps_rel=eps)
             self.eps[elastic] = eps
         if warm is not None:
             wx, wy = warm
@@ -216,7 +215,8 @@ class OsqpQP:
 
 
 class CvxpyQP:
-    """The same subproblem built in cvxpy and solved by Clarabel: slow, but assembled independently."""
+    """The same subproblem built in cvxpy and solved by Clarabel: slow, but assembled
+    independently (the reference the tests hold the two QP layers to; not a run-time option)."""
 
     def __init__(self, pattern: Pattern, solver: str = "CLARABEL") -> None:
         self.pat = pattern
