@@ -190,6 +190,16 @@ def study_file(tmp_path: Path, text: str) -> Path:
             "grid[0].solvers[0].options.max_itr",
         ),
         ('solvers = ["ipopt"]', 'solvers = [{name = "slsqp", options = {tol = 1}}]', "grid[0].solvers[0].options.tol"),
+        (
+            'solvers = ["ipopt"]',
+            'solvers = [{name = "sqp", options = {qp = "cvxpy"}}]',
+            "grid[0].solvers[0].options.qp",
+        ),
+        (
+            'solvers = ["ipopt"]',
+            'solvers = [{name = "sqp", options = {max_iter = "many"}}]',
+            "grid[0].solvers[0].options.max_iter",
+        ),
         ('schedules = ["scholtes"]', 'schedules = [{kappa = "0.5"}]', "grid[0].schedules[0]: schedule.kappa"),
         ('schedules = ["scholtes"]', 'schedules = [{polish = "no"}]', "schedule.polish"),
         ('schedules = ["scholtes"]', "schedules = [{max_stages = 2.7}]", "schedule.max_stages"),
@@ -221,7 +231,7 @@ def test_a_bad_study_field_is_named_before_anything_runs(capsys, tmp_path, old, 
     assert old in STUDY
     path = study_file(tmp_path, STUDY.replace(old, new))
     err = refused(capsys, tmp_path, ["study", str(path), "--out", "res"], field)
-    if "options" in field and "sqp" in new:
+    if "options.max_itr" in field and "sqp" in new:
         assert "max_iter" in err  # the backend's own option names are listed
 
 

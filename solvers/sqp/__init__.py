@@ -1,6 +1,6 @@
 """``sqp``: the hand-written sparse SQP (``solvers.sqp.method``) behind the uniform backend signature.
 
-Options (``DEFAULTS`` in ``solvers.sqp.method``): tolerances ``tol_pr, tol_du, tol_comp`` and
+Options (``SQPOptions`` in ``solvers.sqp.method``, defaults ``DEFAULTS``): tolerances ``tol_pr, tol_du, tol_comp`` and
 the acceptable level, limits ``max_iter``, ``max_cpu_time`` (s); the Hessian model's
 ``block_max``, ``hessian_floor``, ``mirror_scale``, ``augment_equalities``,
 ``hessian_multiplier_cap`` and proximal term ``prox_*``; the QP: ``qp = "osqp" | "clarabel"``,
@@ -20,7 +20,7 @@ import numpy as np
 
 from problems.mpcc import NLP
 from solvers.base import COMMON_OPTIONS, SolverResult, check_keys
-from solvers.sqp.method import DEFAULTS, kkt_residuals, sqp
+from solvers.sqp.method import DEFAULTS, SQPOptions, kkt_residuals, sqp
 
 _STATUS = {"converged": "converged", "max_iter": "max_iter", "timeout": "timeout", "error": "error"}
 
@@ -35,7 +35,9 @@ def cause_of(raw_status: str) -> str:
 
 
 def check_options(options: Mapping[str, Any]) -> None:
+    """Names and values, as a study's configuration is read (``SQPOptions`` checks the values)."""
     check_keys(options, COMMON_OPTIONS | set(DEFAULTS), "sqp")
+    SQPOptions.from_mapping({k: v for k, v in options.items() if k in DEFAULTS})
 
 
 def solve(
@@ -66,4 +68,4 @@ def solve(
     )
 
 
-__all__ = ["solve", "sqp", "kkt_residuals", "DEFAULTS"]
+__all__ = ["solve", "sqp", "kkt_residuals", "DEFAULTS", "SQPOptions"]

@@ -80,9 +80,13 @@ convexification, QP set-up/update, QP solve, and the rest (Python overhead).
 from __future__ import annotations
 
 import math
+import numbers
 import time
-from dataclasses import dataclass
-from typing import Any
+from collections import abc
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from types import UnionType
+from typing import Any, Literal, Union, get_args, get_origin, get_type_hints
 
 import numpy as np
 
@@ -90,47 +94,108 @@ from problems.mpcc import NLP
 from solvers.sqp.hessian import ConvexifiedHessian
 from solvers.sqp.qp import ClarabelQP, OsqpQP, Pattern, QPResult
 
-DEFAULTS: dict[str, Any] = {
-    "max_iter": 1000,
-    "max_cpu_time": 600.0,  # s
-    "tol_pr": 1e-8,
-    "tol_du": 1e-6,
-    "tol_comp": 1e-8,
-    "qp": "osqp",  # or "clarabel"
-    "armijo": 1e-4,
-    "backtrack": 0.5,
-    "min_step": 1e-8,
-    "second_order_correction": "qp",  # "projection" (least-norm, one sparse LU), "qp" (re-solve the QP) or "off"
-    "max_line_search_failures": 4,
-    "penalty_init": 1.0,
-    "penalty_margin": 1.5,
-    "penalty_max": 1e12,
-    "elastic_limit": 1e8,
-    "steering_weight": 1.0,  # slack weight of the steering rule's feasibility QP (min d'Bd/2 + w |slack|_1)
-    "elastic_weight": 1.0,  # least l1 weight nu of the elastic QP's slacks (SNOPT's "elastic weight" is 1e4)
-    "qp_eps_max": 1e-4,
-    "qp_eps_min": 1e-8,
-    "qp_projection": True,  # remove the QP step's residual in the linearised rows by a least-norm correction
-    "block_max": 64,  # Hessian components up to this size are convexified by eigenvalue modification (larger: Gershgorin)
-    "hessian_floor": 1e-8,  # smallest eigenvalue of a convexified block
-    "hessian_multiplier_cap": np.inf,  # the Hessian model uses lam_g clipped to +-this (a bounded B; inf: off)
-    "augment_equalities": True,  # add rho_b A_b'A_b (the block's own equality rows) before modifying eigenvalues
-    "mirror_scale": 0.1,  # s: a negative block eigenvalue w becomes max(s |w|, hessian_floor) (1: the full mirror)
-    "prox_init": 1e-2,  # proximal term mu I added to B: divided by 10 after a full step, x prox_increase after a short one
-    "prox_min": 1e-8,
-    "prox_increase": 3.0,  # factor on the proximal term after a backtracked step (a full step divides it by 10)
-    "prox_max": 1e6,  # largest proximal term
-    "osqp": {},  # extra OSQP settings
-    "qp_fallback": "clarabel",  # re-solve an OSQP subproblem that ends max_iter / inaccurate / failed (None: off)
-    "qp_stalls": 2,  # after this many consecutive OSQP stalls of a QP variant (0: never) ...
-    "qp_skip": 5,  # ... the next this many solves of that variant go straight to the fallback
-    "qp_require_polish": "auto",  # an OSQP "solved" whose polish failed counts as a stall (re-solved by the
-    # fallback): True, False, or "auto" (True when every Hessian block is eigenvalue-convexified, no large blocks)
-    "acceptable_iter": 10,  # stop ("acceptable level") after this many consecutive acceptable iterates
-    "acceptable_pr": 1e-8,
-    "acceptable_du": 1e-4,  # times s_d
-    "acceptable_comp": 1e-6,  # times s_d
-}
+
+@dataclass(frozen=True)
+class SQPOptions:
+    """The SQP's options, checked on construction (:meth:`from_mapping` also rejects unknown
+    names). Units: CPU seconds for ``max_cpu_time``; tolerances in the NLP's own units."""
+
+    # termination
+    max_iter: int = 1000
+    max_cpu_time: float = 600.0  # s
+    tol_pr: float = 1e-8
+    tol_du: float = 1e-6
+    tol_comp: float = 1e-8
+    acceptable_iter: int = 10  # stop ("acceptable level") after this many consecutive acceptable iterates
+    acceptable_pr: float = 1e-8
+    acceptable_du: float = 1e-4  # times s_d
+    acceptable_comp: float = 1e-6  # times s_d
+    # Hessian model
+    block_max: int = 64  # components up to this size are convexified by eigenvalue modification (larger: Gershgorin)
+    hessian_floor: float = 1e-8  # smallest eigenvalue of a convexified block
+    mirror_scale: float = 0.1  # a negative block eigenvalue w becomes max(s |w|, hessian_floor) (1: the full mirror)
+    augment_equalities: bool = True  # add rho_b A_b'A_b (the block's own equality rows) before the mirror
+    hessian_multiplier_cap: float = math.inf  # the model uses lam_g clipped to +-this (a bounded B; inf: off)
+    prox_init: float = 1e-2  # proximal term mu I added to B: / 10 after a full step, x prox_increase after a short one
+    prox_min: float = 1e-8
+    prox_increase: float = 3.0
+    prox_max: float = 1e6
+    # QP subproblem
+    qp: Literal["osqp", "clarabel"] = "osqp"
+    osqp: Mapping[str, Any] = field(default_factory=dict)  # extra OSQP settings
+    qp_eps_max: float = 1e-4
+    qp_eps_min: float = 1e-8
+    qp_projection: bool = True  # remove the QP step's residual in the linearised rows by a least-norm correction
+    qp_fallback: Literal["clarabel"] | None = "clarabel"  # re-solves an OSQP subproblem that stalls (None: off)
+    qp_stalls: int = 2  # after this many consecutive OSQP stalls of a QP variant (0: never) ...
+    qp_skip: int = 5  # ... the next this many solves of that variant go straight to the fallback
+    # an OSQP "solved" whose polish failed counts as a stall: True, False, or "auto" (True when
+    # every Hessian block is eigenvalue-convexified, no large blocks)
+    qp_require_polish: bool | Literal["auto"] = "auto"
+    # penalty and elastic mode
+    penalty_init: float = 1.0
+    penalty_margin: float = 1.5
+    penalty_max: float = 1e12
+    elastic_limit: float = 1e8  # QP multipliers above this send the step to the elastic QP
+    elastic_weight: float = 1.0  # least l1 weight nu of the elastic QP's slacks (SNOPT's "elastic weight" is 1e4)
+    steering_weight: float = 1.0  # slack weight of the steering rule's feasibility QP
+    # line search
+    armijo: float = 1e-4
+    backtrack: float = 0.5
+    min_step: float = 1e-8
+    max_line_search_failures: int = 4
+    second_order_correction: Literal["qp", "projection", "off"] = "qp"  # "projection": least-norm, one sparse LU
+
+    def __post_init__(self) -> None:
+        hints = get_type_hints(type(self))
+        for f in fields(self):
+            value, allowed = getattr(self, f.name), _allowed(hints[f.name])
+            if not any(_fits(value, a) for a in allowed):
+                names = ", ".join(repr(a) if not isinstance(a, type) else a.__name__ for a in allowed)
+                raise ValueError(f"options.{f.name}: {value!r} is not one of {names} (sqp)")
+        for name in ("steering_weight", "elastic_weight", "mirror_scale", "hessian_multiplier_cap"):
+            if not float(getattr(self, name)) > 0:
+                raise ValueError(f"options.{name}: {getattr(self, name)!r} must be > 0 (sqp)")
+        if not self.prox_increase >= 1:
+            raise ValueError(f"options.prox_increase: {self.prox_increase!r} must be >= 1 (sqp)")
+        if not self.block_max >= 1:
+            raise ValueError(f"options.block_max: {self.block_max!r} must be >= 1 (sqp)")
+
+    @classmethod
+    def from_mapping(cls, options: Mapping[str, Any] | None) -> SQPOptions:
+        options = dict(options or {})
+        unknown = sorted(set(options) - {f.name for f in fields(cls)})
+        if unknown:
+            raise ValueError(f"sqp option {unknown[0]!r} is unknown; options are {sorted(DEFAULTS)}")
+        return cls(**options)
+
+
+def _allowed(hint) -> tuple:
+    """The values or types a field's annotation admits (Literal members, None, types)."""
+    out: list = []
+    for a in get_args(hint) if get_origin(hint) in (Union, UnionType) else (hint,):
+        if get_origin(a) is Literal:
+            out += list(get_args(a))
+        elif a is type(None):
+            out.append(None)
+        else:
+            out.append(get_origin(a) or a)
+    return tuple(out)
+
+
+def _fits(value, allowed) -> bool:
+    if not isinstance(allowed, type):  # a Literal member or None
+        return value is allowed or (type(value) is type(allowed) and value == allowed)
+    if allowed is float:
+        return isinstance(value, numbers.Real) and not isinstance(value, bool)
+    if allowed is int:
+        return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+    if allowed in (Mapping, abc.Mapping):
+        return isinstance(value, abc.Mapping)
+    return isinstance(value, allowed)
+
+
+DEFAULTS: dict[str, Any] = {f.name: getattr(SQPOptions(), f.name) for f in fields(SQPOptions)}
 QP_OK = ("solved", "solved_inaccurate")
 QP_SKIP_GROWTH = 16  # a skip period doubles while OSQP fails right after one, up to this many times qp_skip
 
@@ -204,31 +269,9 @@ class Timer:
 
 def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, options=None) -> dict[str, Any]:
     """Run the method; returns a dict with status, raw_status, x, multipliers, trace and timings."""
-    opts = DEFAULTS | dict(options or {})
-    for key in opts:
-        if key not in DEFAULTS:
-            raise ValueError(f"sqp option {key!r} is unknown; options are {sorted(DEFAULTS)}")
-    if opts["qp_fallback"] not in (None, "clarabel"):
-        raise ValueError(f"sqp option qp_fallback: {opts['qp_fallback']!r} is not 'clarabel' or None")
-    if opts["second_order_correction"] not in ("projection", "qp", "off"):
-        raise ValueError(
-            f"sqp option second_order_correction: {opts['second_order_correction']!r} is not 'projection', 'qp' or 'off'"
-        )
-    for key in ("steering_weight", "elastic_weight", "mirror_scale"):
-        if not float(opts[key]) > 0:
-            raise ValueError(f"sqp option {key}: {opts[key]!r} must be > 0")
-    if not float(opts["prox_increase"]) >= 1:
-        raise ValueError(f"sqp option prox_increase: {opts['prox_increase']!r} must be >= 1")
-    if not float(opts["hessian_multiplier_cap"]) > 0:
-        raise ValueError(f"sqp option hessian_multiplier_cap: {opts['hessian_multiplier_cap']!r} must be > 0")
-    if not int(opts["block_max"]) >= 1:
-        raise ValueError(f"sqp option block_max: {opts['block_max']!r} must be >= 1")
-    if opts["qp_require_polish"] not in (True, False, "auto"):
-        raise ValueError(f"sqp option qp_require_polish: {opts['qp_require_polish']!r} is not True, False or 'auto'")
-    if opts["qp"] not in ("osqp", "clarabel"):
-        raise ValueError(f"sqp option qp: {opts['qp']!r} is not 'osqp' or 'clarabel'")
+    opts = SQPOptions.from_mapping(options)
     t_start = time.perf_counter()
-    deadline = time.process_time() + float(opts["max_cpu_time"])  # CPU s of this process
+    deadline = time.process_time() + float(opts.max_cpu_time)  # CPU s of this process
     F = nlp.functions
     n, m = nlp.nx, nlp.ng
     timer = Timer()
@@ -243,13 +286,13 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
     t0 = time.perf_counter()
     ckey = (
         "sqp",
-        opts["qp"],
-        opts["qp_fallback"],
-        int(opts["block_max"]),
-        float(opts["hessian_floor"]),
-        float(opts["mirror_scale"]),
-        bool(opts["augment_equalities"]),
-        repr(sorted(opts["osqp"].items())),
+        opts.qp,
+        opts.qp_fallback,
+        int(opts.block_max),
+        float(opts.hessian_floor),
+        float(opts.mirror_scale),
+        bool(opts.augment_equalities),
+        repr(sorted(dict(opts.osqp).items())),
     )
     if ckey not in nlp.cache:
         import scipy.sparse as sp
@@ -257,15 +300,15 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         jp = F.jacobian(nlp.x0, p) if m else sp.csc_matrix((0, n))
         model = ConvexifiedHessian(
             F.hessian(nlp.x0, p, 1.0, np.zeros(m)),
-            block_max=int(opts["block_max"]),
-            floor=float(opts["hessian_floor"]),
-            mirror_scale=float(opts["mirror_scale"]),
+            block_max=int(opts.block_max),
+            floor=float(opts.hessian_floor),
+            mirror_scale=float(opts.mirror_scale),
         )
-        if opts["augment_equalities"] and m:
+        if opts.augment_equalities and m:
             model.attach_rows(jp, nlp.lbg == nlp.ubg)
         pattern = Pattern(model.rows, model.cols, jp)
-        qp = OsqpQP(pattern, opts["osqp"]) if opts["qp"] == "osqp" else ClarabelQP(pattern)
-        fallback = ClarabelQP(pattern) if opts["qp"] == "osqp" and opts["qp_fallback"] == "clarabel" else None
+        qp = OsqpQP(pattern, opts.osqp) if opts.qp == "osqp" else ClarabelQP(pattern)
+        fallback = ClarabelQP(pattern) if opts.qp == "osqp" and opts.qp_fallback == "clarabel" else None
         nlp.cache[ckey] = (pattern, qp, model, fallback)
     pattern, qp, model, fallback = nlp.cache[ckey]
     build_time = time.perf_counter() - t0
@@ -278,8 +321,8 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
     g = timed("eval", F.constraints, x, p) if m else np.zeros(0)
     J = timed("eval", F.jacobian, x, p) if m else None
     jac_data = J.data if m else np.zeros(0)
-    nu = float(opts["penalty_init"])
-    prox = float(opts["prox_init"])  # proximal term mu I (Levenberg-Marquardt): adapted by the line search
+    nu = float(opts.penalty_init)
+    prox = float(opts.prox_init)  # proximal term mu I (Levenberg-Marquardt): adapted by the line search
     ls_failures = 0
     eps_scale = 1.0  # QP tolerance factor: /100 after a failed line search, back x10 per full step
     warm = None
@@ -294,17 +337,17 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
     fallbacks = 0
     stalls = {False: 0, True: 0}  # consecutive OSQP stalls per variant (plain, elastic)
     skips = {False: 0, True: 0}  # solves of a variant left to go straight to the fallback
-    qp_stalls, qp_skip = int(opts["qp_stalls"]), int(opts["qp_skip"])
+    qp_stalls, qp_skip = int(opts.qp_stalls), int(opts.qp_skip)
     skip_len = {False: qp_skip, True: qp_skip}  # doubled while OSQP keeps failing right after a skip period
     retry = {False: False, True: False}  # the next OSQP solve of a variant is the first after a skip period
 
-    require_polish = opts["qp_require_polish"]
+    require_polish = opts.qp_require_polish
     if require_polish == "auto":  # exact QP solutions of the block-convexified model; not of a shifted one
         require_polish = model.big_index.size == 0
 
     def row_rho() -> np.ndarray | None:
         """rho per constraint row of the current row augmentation (None: not augmented)."""
-        return getattr(model, "row_rho", None) if opts["augment_equalities"] else None
+        return getattr(model, "row_rho", None) if opts.augment_equalities else None
 
     def solve_qp(p_data, lg, ug, elastic=False, eps=None, q=None, rho=None) -> QPResult:
         q = grad if q is None else q
@@ -362,23 +405,19 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         kkt = kkt_residuals(nlp, x, grad, g, J if m else np.zeros((0, n)), lam_g, lam_x)
         if trace:
             trace[-1] |= {"inf_pr": kkt.pr, "inf_du": kkt.du, "comp": kkt.comp}
-        if (
-            kkt.pr <= opts["tol_pr"]
-            and kkt.du <= opts["tol_du"] * kkt.scale
-            and kkt.comp <= opts["tol_comp"] * kkt.scale
-        ):
+        if kkt.pr <= opts.tol_pr and kkt.du <= opts.tol_du * kkt.scale and kkt.comp <= opts.tol_comp * kkt.scale:
             status, raw = "converged", "KKT tolerances met"
             break
         acceptable = (
-            kkt.pr <= opts["acceptable_pr"]
-            and kkt.du <= opts["acceptable_du"] * kkt.scale
-            and kkt.comp <= opts["acceptable_comp"] * kkt.scale
+            kkt.pr <= opts.acceptable_pr
+            and kkt.du <= opts.acceptable_du * kkt.scale
+            and kkt.comp <= opts.acceptable_comp * kkt.scale
         )
         n_acceptable = n_acceptable + 1 if acceptable else 0
-        if n_acceptable >= int(opts["acceptable_iter"]) > 0:
+        if n_acceptable >= int(opts.acceptable_iter) > 0:
             status, raw = "converged", f"acceptable level ({n_acceptable} iterations)"
             break
-        if it >= int(opts["max_iter"]):
+        if it >= int(opts.max_iter):
             break
         if time.process_time() > deadline:
             status, raw = "timeout", "CPU-time limit"
@@ -388,36 +427,36 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         tt0 = dict(timer.t)
         # ------------------------------------------------------------ Hessian model
         try:
-            lam_h = np.clip(lam_g, -opts["hessian_multiplier_cap"], opts["hessian_multiplier_cap"])
+            lam_h = np.clip(lam_g, -opts.hessian_multiplier_cap, opts.hessian_multiplier_cap)
             h_data = timed("eval", F.hessian, x, p, 1.0, lam_h).data
-            kw = {"J_data": jac_data} if opts["augment_equalities"] and m else {}
+            kw = {"J_data": jac_data} if opts.augment_equalities and m else {}
             p_data = pattern.p_values(timed("convexify", model.values, h_data, prox, **kw))
             tau = model.tau
         except np.linalg.LinAlgError as exc:
             status, raw = "error", f"convexification failed: {exc}"
             break
         # ------------------------------------------------------------ QP subproblem
-        eps = float(np.clip(0.1 * max(kkt.pr, kkt.du) * eps_scale, opts["qp_eps_min"], opts["qp_eps_max"]))
+        eps = float(np.clip(0.1 * max(kkt.pr, kkt.du) * eps_scale, opts.qp_eps_min, opts.qp_eps_max))
         lg, ug = nlp.lbg - g, nlp.ubg - g
         res = solve_qp(p_data, lg, ug, eps=eps)
         elastic = False
-        big = res.status in QP_OK and np.max(np.abs(res.y_g), initial=0.0) > opts["elastic_limit"]
+        big = res.status in QP_OK and np.max(np.abs(res.y_g), initial=0.0) > opts.elastic_limit
         first_status = res.status + (" (multipliers too large)" if big else "")
         if res.status not in QP_OK or big or not np.all(np.isfinite(res.d)):
-            nu = max(nu, float(opts["elastic_weight"]))
+            nu = max(nu, float(opts.elastic_weight))
             res = solve_qp(p_data, lg, ug, elastic=True, eps=eps)
             elastic = True
             # steering (Byrd, Nocedal & Waltz 2008): the least linearised violation reachable
             # in this model, then nu raised (x10, at most 3 times) until the step removes at
             # least a tenth of what is removable; no raise when nothing can be removed
-            feas = solve_qp(p_data, lg, ug, elastic=True, eps=eps, q=np.zeros(n), rho=float(opts["steering_weight"]))
+            feas = solve_qp(p_data, lg, ug, elastic=True, eps=eps, q=np.zeros(n), rho=float(opts.steering_weight))
             if feas.status in QP_OK:
                 v0 = _l1_violation(nlp, g)
                 target = v0 - 0.1 * max(v0 - feas.slack, 0.0)
                 for _ in range(3):
-                    if res.status in QP_OK and res.slack <= target + 1e-12 or nu >= opts["penalty_max"]:
+                    if res.status in QP_OK and res.slack <= target + 1e-12 or nu >= opts.penalty_max:
                         break
-                    nu = min(10.0 * nu, opts["penalty_max"])
+                    nu = min(10.0 * nu, opts.penalty_max)
                     res = solve_qp(p_data, lg, ug, elastic=True, eps=eps)
         if res.status not in QP_OK + ("max_iter",) or not np.all(np.isfinite(res.d)):
             status, raw = "error", f"QP subproblem {res.status}" + (" (elastic)" if elastic else "")
@@ -429,7 +468,7 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         # projection.
         viol = _l1_violation(nlp, g)
         viol_lin = _l1_violation(nlp, g + J @ res.d) if m else 0.0
-        if opts["qp_projection"] and m and viol_lin > 0.0:
+        if opts.qp_projection and m and viol_lin > 0.0:
             d_proj = _project_linearised(nlp, g, J, res.d)
             v_proj = _l1_violation(nlp, g + J @ d_proj)
             if v_proj < viol_lin:
@@ -440,22 +479,22 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         if m and not elastic:
             nu = nu_merit = min(
                 _penalty_update(nu, opts, res, grad, d, p_data, pattern, max(viol - viol_lin, 0.0), aug_curvature(d)),
-                opts["penalty_max"],
+                opts.penalty_max,
             )
         phi0 = f + nu_merit * viol
         D = float(grad @ d) - nu_merit * (viol - viol_lin)
         # ------------------------------------------------------------ line search
-        check = StepTest(phi0, D, nu_merit, float(opts["armijo"]))
+        check = StepTest(phi0, D, nu_merit, float(opts.armijo))
         accepted, soc_used = False, False
         xt = ft = gt = None
         alpha = 1.0
-        while alpha >= opts["min_step"]:
+        while alpha >= opts.min_step:
             xt = np.clip(x + alpha * d, nlp.lbx, nlp.ubx)
             ft, gt = eval_fg(xt)
             accepted = check(ft, _l1_violation(nlp, gt) if np.all(np.isfinite(gt)) else math.inf, alpha)
             if accepted:
                 break
-            soc = opts["second_order_correction"]
+            soc = opts.second_order_correction
             if alpha == 1.0 and soc != "off" and m and np.isfinite(ft) and np.all(np.isfinite(gt)):
                 if soc == "projection":  # least-norm: J_S ds = (g + J d - g(x + d))_S, one sparse LU
                     d_soc = _soc_projection(nlp, x, g, gt, J, d, res.y_g, eps)
@@ -469,7 +508,7 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
                     if check(fs, _l1_violation(nlp, gs) if np.all(np.isfinite(gs)) else math.inf, 1.0):
                         xt, ft, gt, d, accepted, soc_used = xs, fs, gs, d_soc, True, True
                         break
-            alpha *= opts["backtrack"]
+            alpha *= opts.backtrack
         if not accepted:
             ls_failures += 1
             trace.append(
@@ -477,8 +516,8 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
                 | _step_info(first_status, D, viol, d)
                 | {"viol1_lin": viol_lin}
             )
-            if ls_failures > int(opts["max_line_search_failures"]):
-                if acceptable and int(opts["acceptable_iter"]) > 0:  # no descent left at an acceptable point
+            if ls_failures > int(opts.max_line_search_failures):
+                if acceptable and int(opts.acceptable_iter) > 0:  # no descent left at an acceptable point
                     status, raw = "converged", f"acceptable level ({n_acceptable} iterations, then no descent)"
                 else:
                     status, raw = "error", "line search failed"
@@ -486,14 +525,14 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
             # an inexact QP step need not descend: solve the next QPs 100x more accurately; and
             # take shorter, safer steps
             eps_scale = max(eps_scale / 100, 1e-8)
-            prox = min(max(100 * prox, 10 * tau, 1e-4), float(opts["prox_max"]))
+            prox = min(max(100 * prox, 10 * tau, 1e-4), float(opts.prox_max))
             continue
         ls_failures = 0  # the limit counts consecutive failures
         # a full step lets the model be trusted more, a backtracked one less
         prox = (
-            max(prox / 10, float(opts["prox_min"]))
+            max(prox / 10, float(opts.prox_min))
             if alpha == 1.0
-            else min(float(opts["prox_increase"]) * prox, float(opts["prox_max"]))
+            else min(float(opts.prox_increase) * prox, float(opts.prox_max))
         )
         eps_scale = min(10 * eps_scale, 1.0) if alpha == 1.0 else eps_scale
         # ------------------------------------------------------------ accept the step
@@ -629,8 +668,8 @@ def _penalty_update(
     nu_d = 0.0
     if viol > 0.0:
         dBd = float(d @ pattern.hess_times(p_data, d)) - aug_curvature
-        nu_d = opts["penalty_margin"] * max(float(grad @ d) + 0.5 * max(dBd, 0.0), 0.0) / (0.9 * viol)
-    return max(nu_d, 0.5 * nu, float(opts["penalty_init"]))
+        nu_d = opts.penalty_margin * max(float(grad @ d) + 0.5 * max(dBd, 0.0), 0.0) / (0.9 * viol)
+    return max(nu_d, 0.5 * nu, float(opts.penalty_init))
 
 
 def _row(it, f, merit, alpha, nu, tau, res: QPResult, elastic, soc, timer: Timer, t_before: dict, t_it: float) -> dict:
