@@ -30,8 +30,8 @@ from typing import Any
 
 import numpy as np
 
+from problems.fields import check_field_types
 from problems.scenario import Scenario
-from study.fields import check_field_types
 
 TIME_STEP = 1e-3  # s
 SLIDER_HEIGHT = 0.02  # m, the prism the polygon is extruded to

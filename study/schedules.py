@@ -30,9 +30,9 @@ from typing import Any
 
 import numpy as np
 
+from problems.fields import check_field_types
 from problems.mpcc import MPCC
 from solvers import get as get_backend
-from study.fields import check_field_types
 from study.relaxation import SCHEMES, Branches, relax
 
 RULES = ("geometric", "superlinear")

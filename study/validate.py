@@ -46,7 +46,11 @@ def pushing_trajectory(mpcc: MPCC, x: np.ndarray) -> dict[str, Any]:
         "ft": b["ft"],
         "interpolation": meta["force_interpolation"],
         # the states at which the forces act: Euler's step n at x_{n+1} (or x_n), collocation's at its knots
-        "XF": b["X"] if meta["transcription"] == "collocation" else _euler_force_states(b["X"], meta),
+        "XF": b["X"]
+        if meta["transcription"] == "collocation"
+        else b["X"][1:]
+        if meta["euler_contact"] == "end"
+        else b["X"][:-1],
     }
     if "XC" in b:
         traj |= {
@@ -59,10 +63,6 @@ def pushing_trajectory(mpcc: MPCC, x: np.ndarray) -> dict[str, Any]:
     return traj
 
 
-def _euler_force_states(X: np.ndarray, meta: dict[str, Any]) -> np.ndarray:
-    return X[1:] if meta.get("euler_contact", "end") == "end" else X[:-1]
-
-
 def contact_metrics(
     scenario, X: np.ndarray, lam: np.ndarray, ft: np.ndarray, h: float, XF: np.ndarray | None = None
 ) -> dict[str, float]:
@@ -71,11 +71,10 @@ def contact_metrics(
     V = np.asarray(scenario.vertices, float)
     t, n, length = geo.side_frames(V)
     K = len(lam)
-    pb = np.array([geo.rot(x[2]).T @ (x[3:5] - x[0:2]) for x in X])
-    sd = geo.point_polygon_signed_distance(pb, V)
+    sd = geo.point_polygon_signed_distance(contact_points_body(X), V)
     out = {"penetration": float(max(0.0, -sd.min()))}
     X = X if XF is None else XF
-    pb = np.array([geo.rot(x[2]).T @ (x[3:5] - x[0:2]) for x in X]).reshape(-1, 2)
+    pb = contact_points_body(X)
     dist = np.stack([geo.point_segment_distance(pb[:K], V[k], V[(k + 1) % len(V)]) for k in range(len(V))], 1)
     out["force_gap"] = float(np.max(np.abs(lam) * dist, initial=0.0))
     out["cone"] = float(max(np.max(np.abs(ft) - scenario.mu_pusher * lam, initial=0.0), np.max(-lam, initial=0.0), 0.0))

@@ -296,8 +296,8 @@ def build(
             xn, xn1 = xs[n], xs[n + 1]
             # friction of step n opposes v_{n+1}
             fdir = friction_link(n, xn1, at_rest=n == N - 1 and scenario.rest_at_goal)
-            # accelerations: push force at q_n, friction with lever arms at q_{n+1}
-            # the contact force of step n acts at x_{n+1} (or x_n) and meets its contact rows there
+            # the contact force of step n acts at x_{n+1} (or x_n) and meets its contact rows there;
+            # the friction's lever arms are at q_{n+1}
             xf = xn1 if euler_contact == "end" else xn
             a = model.acceleration(xf, U[n, :].T, LAM[n, :].T, FT[n, :].T, fdir, x_fric=xn1)
             C.tag = f"dynamics[{n}]"

@@ -80,16 +80,14 @@ convexification, QP set-up/update, QP solve, and the rest (Python overhead).
 from __future__ import annotations
 
 import math
-import numbers
 import time
-from collections import abc
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
-from types import UnionType
-from typing import Any, Literal, Union, get_args, get_origin, get_type_hints
+from typing import Any, Literal
 
 import numpy as np
 
+from problems.fields import check_field_types
 from problems.mpcc import NLP
 from solvers.sqp.hessian import ConvexifiedHessian
 from solvers.sqp.qp import ClarabelQP, OsqpQP, Pattern, QPResult
@@ -147,12 +145,7 @@ class SQPOptions:
     second_order_correction: Literal["qp", "projection", "off"] = "qp"  # "projection": least-norm, one sparse LU
 
     def __post_init__(self) -> None:
-        hints = get_type_hints(type(self))
-        for f in fields(self):
-            value, allowed = getattr(self, f.name), _allowed(hints[f.name])
-            if not any(_fits(value, a) for a in allowed):
-                names = ", ".join(repr(a) if not isinstance(a, type) else a.__name__ for a in allowed)
-                raise ValueError(f"options.{f.name}: {value!r} is not one of {names} (sqp)")
+        check_field_types(self, "options")
         for name in ("steering_weight", "elastic_weight", "mirror_scale", "hessian_multiplier_cap"):
             if not float(getattr(self, name)) > 0:
                 raise ValueError(f"options.{name}: {getattr(self, name)!r} must be > 0 (sqp)")
@@ -168,31 +161,6 @@ class SQPOptions:
         if unknown:
             raise ValueError(f"sqp option {unknown[0]!r} is unknown; options are {sorted(DEFAULTS)}")
         return cls(**options)
-
-
-def _allowed(hint) -> tuple:
-    """The values or types a field's annotation admits (Literal members, None, types)."""
-    out: list = []
-    for a in get_args(hint) if get_origin(hint) in (Union, UnionType) else (hint,):
-        if get_origin(a) is Literal:
-            out += list(get_args(a))
-        elif a is type(None):
-            out.append(None)
-        else:
-            out.append(get_origin(a) or a)
-    return tuple(out)
-
-
-def _fits(value, allowed) -> bool:
-    if not isinstance(allowed, type):  # a Literal member or None
-        return value is allowed or (type(value) is type(allowed) and value == allowed)
-    if allowed is float:
-        return isinstance(value, numbers.Real) and not isinstance(value, bool)
-    if allowed is int:
-        return isinstance(value, numbers.Integral) and not isinstance(value, bool)
-    if allowed in (Mapping, abc.Mapping):
-        return isinstance(value, abc.Mapping)
-    return isinstance(value, allowed)
 
 
 DEFAULTS: dict[str, Any] = {f.name: getattr(SQPOptions(), f.name) for f in fields(SQPOptions)}
