@@ -33,7 +33,7 @@ def slope(lines: list[str], what: str) -> float:
 
 
 def test_slopes_are_least_squares_on_the_logs():
-    lines = scaling_lines("osqp-only", {"qp_fallback": None}, rows(), plot=False)
+    lines = scaling_lines("osqp-only", {"qp": {"fallback": None}}, rows(), plot=False)
     assert slope(lines, "QP solve time per QP-solver iteration") == pytest.approx(0.80, abs=0.005)
     # the SQP iteration's time mixes the per-QP-iteration cost with the ADMM count
     r = rows()

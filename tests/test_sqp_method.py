@@ -21,7 +21,7 @@ def test_rosenbrock(rosenbrock):
 @pytest.mark.parametrize("qp", ["osqp", "clarabel"])
 def test_hs71_and_its_kkt_point(qp, hs71, independent_kkt):
     nlp = hs71
-    opts = {"qp": qp}
+    opts = {"qp": {"solver": qp}}
     res = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options=opts)
     assert res.status == "converged", res.raw_status
     assert res.objective == pytest.approx(17.0140173, rel=1e-7)
@@ -79,7 +79,7 @@ def test_trace_and_time_breakdown_are_complete(hs71):
         {"hessian_multiplier_cap": 0.05},
         {"mirror_scale": 1.0},
         {"augment_equalities": False},
-        {"qp_projection": False},
+        {"qp": {"projection": False}},
     ],
 )
 def test_hessian_model_variants_reach_the_same_kkt_point_of_hs71(opts, hs71, independent_kkt):
@@ -189,6 +189,15 @@ def test_bad_options_are_named(hs71):
     ):
         with pytest.raises(ValueError, match=key):
             get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={key: bad})
+    # the QP layer is one table; a bad entry is named by its path
+    for bad, where in (
+        ({"solver": "cvxpy"}, "options.qp.solver"),
+        ({"skp": 1}, "options.qp.skp"),
+        ({"stalls": 1.5}, "options.qp.stalls"),
+        ({"fallback": "osqp"}, "options.qp.fallback"),
+    ):
+        with pytest.raises(ValueError, match=where.replace(".", r"\.")):
+            get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={"qp": bad})
 
 
 def maratos() -> NLP:

@@ -71,26 +71,26 @@ def test_osqp_and_clarabel_subproblems_match_cvxpy(case):
 
 def test_osqp_failure_falls_back_to_clarabel_and_still_solves_hs71(hs71):
     nlp = hs71
-    res = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={"osqp": {"max_iter": 1}})  # ADMM cannot finish
+    res = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={"qp": {"osqp": {"max_iter": 1}}})  # ADMM cannot finish
     assert res.status == "converged"
     assert any(t.get("qp_fallback_from") == "max_iter" for t in res.trace[:-1])
-    # after two stalls in a row (qp_stalls) the next qp_skip solves skip OSQP, then OSQP is tried again
+    # after two stalls in a row (qp.stalls) the next qp.skip solves skip OSQP, then OSQP is tried again
     sources = [t.get("qp_fallback_from") for t in res.trace[:-1]]
     assert sources[:2] == ["max_iter", "max_iter"] and sources[2] == "skipped"
-    once = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={"osqp": {"max_iter": 1}, "qp_skip": 1})
+    once = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={"qp": {"osqp": {"max_iter": 1}, "skip": 1}})
     sources = [t.get("qp_fallback_from") for t in once.trace[:-1]]
     assert "max_iter" in sources[sources.index("skipped") :]  # OSQP was tried again
     assert once.status == "converged"
     np.testing.assert_allclose(res.objective, 17.0140173, rtol=1e-6)
     off = get("sqp").solve(
-        nlp, nlp.x0, nlp.p_value, options={"osqp": {"max_iter": 1}, "qp_fallback": None, "max_iter": 30}
+        nlp, nlp.x0, nlp.p_value, options={"qp": {"osqp": {"max_iter": 1}, "fallback": None}, "max_iter": 30}
     )
     assert off.status != "converged" or not np.isclose(off.objective, 17.0140173, rtol=1e-6)
 
 
 def test_an_unpolished_osqp_solution_is_resolved_by_the_fallback(hs71, rosenbrock):
     """OSQP's ``solved`` without a successful polish is only ADMM-accurate: with
-    ``qp_require_polish`` (default) it goes to Clarabel like a stall; without, it is used."""
+    ``qp.require_polish`` (default) it goes to Clarabel like a stall; without, it is used."""
     nlp = hs71
     default = get("sqp").solve(nlp, nlp.x0, nlp.p_value)
     F, x = nlp.functions, default.x + 0.01  # near the solution: the linearisation is feasible
@@ -110,21 +110,21 @@ def test_an_unpolished_osqp_solution_is_resolved_by_the_fallback(hs71, rosenbroc
     unpolished = OsqpQP(qp.pat, {"polishing": False}).solve(*args, eps=1e-6)
     assert unpolished.status == "solved" and not unpolished.polished
     assert [t["qp_fallback_from"] for t in default.trace[:-1]] == [""] * (len(default.trace) - 1)  # all polished
-    res = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={"osqp": {"polishing": False}})
+    res = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={"qp": {"osqp": {"polishing": False}}})
     sources = [t["qp_fallback_from"] for t in res.trace[:-1]]
     assert sources[:2] == ["unpolished", "unpolished"] and sources[2] == "skipped"  # the stall rule applies
     kept = get("sqp").solve(
-        nlp, nlp.x0, nlp.p_value, options={"osqp": {"polishing": False}, "qp_require_polish": False}
+        nlp, nlp.x0, nlp.p_value, options={"qp": {"osqp": {"polishing": False}, "require_polish": False}}
     )
     assert "unpolished" not in [t["qp_fallback_from"] for t in kept.trace]
     # "auto" (default) requires the polish only when no Hessian block is too large to convexify exactly
-    shifted = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={"osqp": {"polishing": False}, "block_max": 2})
+    shifted = get("sqp").solve(nlp, nlp.x0, nlp.p_value, options={"qp": {"osqp": {"polishing": False}}, "block_max": 2})
     assert "unpolished" not in [t["qp_fallback_from"] for t in shifted.trace]
     assert shifted.status == "converged" and shifted.objective == pytest.approx(17.0140173, rel=1e-6)
     for r in (default, res, kept):
         assert r.status == "converged" and r.objective == pytest.approx(17.0140173, rel=1e-6)
     # OSQP failing again right after a skip period doubles the next one (1, 2, 4, ... solves)
     rb = rosenbrock
-    back = get("sqp").solve(rb, rb.x0, rb.p_value, options={"osqp": {"polishing": False}, "qp_skip": 1})
+    back = get("sqp").solve(rb, rb.x0, rb.p_value, options={"qp": {"osqp": {"polishing": False}, "skip": 1}})
     marks = "".join(t["qp_fallback_from"][0] for t in back.trace[:-1])
     assert marks.startswith("uusussussssu") and back.status == "converged"

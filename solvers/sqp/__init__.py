@@ -3,9 +3,10 @@
 Options (``SQPOptions`` in ``solvers.sqp.method``, defaults ``DEFAULTS``): tolerances ``tol_pr, tol_du, tol_comp`` and
 the acceptable level, limits ``max_iter``, ``max_cpu_time`` (s); the Hessian model's
 ``block_max``, ``hessian_floor``, ``mirror_scale``, ``augment_equalities``,
-``hessian_multiplier_cap`` and proximal term ``prox_*``; the QP: ``qp = "osqp" | "clarabel"``,
-``qp_eps_min``, ``qp_eps_max``, ``qp_projection``, the fallback ``qp_fallback`` (Clarabel) with
-the OSQP stall rule ``qp_stalls, qp_skip, qp_require_polish`` and extra ``osqp`` settings; the
+``hessian_multiplier_cap`` and proximal term ``prox_*``; the QP layer as one table
+``qp`` (``QPOptions`` in ``solvers.sqp.qp``: ``solver = "osqp" | "clarabel"``, ``eps_min``,
+``eps_max``, ``projection``, the ``fallback`` (Clarabel) with the OSQP stall rule ``stalls,
+skip, require_polish`` and extra ``osqp`` settings); the
 penalty ``penalty_*``, elastic QP ``elastic_limit``, ``elastic_weight``, ``steering_weight``;
 the line search ``armijo``, ``backtrack``, ``min_step``, ``max_line_search_failures`` and
 ``second_order_correction = "qp" | "projection" | "off"``.

@@ -15,12 +15,12 @@ For ``min f(x) s.t. lbg <= g(x) <= ubg, lbx <= x <= ubx`` (CasADi's NLP form) it
    per-variable Gershgorin shift to diagonal dominance.
 2. QP (``solvers.sqp.qp``): the step ``d`` and multipliers ``y`` of the linearised problem;
    the OSQP tolerance is tightened with the KKT residual, ``eps = clip(0.1 r, eps_min, eps_max)``.
-   OSQP meets eps in absolute residuals, so with ``qp_projection`` (default) a least-norm
+   OSQP meets eps in absolute residuals, so with ``qp.projection`` (default) a least-norm
    correction puts the equality rows and the rows the step violates back on their bounds
    (``_project_linearised``).
    An OSQP solve that does not end ``solved`` (ADMM stalls on these degenerate QPs), or with
-   ``qp_require_polish`` ends ``solved`` but unpolished, is re-solved by Clarabel
-   (``qp_fallback``; the trace records ``qp_fallback_from``, ``"unpolished"`` for the latter).
+   ``qp.require_polish`` ends ``solved`` but unpolished, is re-solved by Clarabel
+   (``qp.fallback``, ``FallbackQP``; the trace records ``qp_fallback_from``, ``"unpolished"`` for the latter).
    Why unpolished counts: the relaxed pushing QPs are nearly flat in the contact variables
    (curvature 1e-8 ... 1e-2 along the difference of two solutions), OSQP's polish fails on
    almost all of them, and its ADMM point then differs from the QP's solution by 2 ... 100 % of
@@ -32,10 +32,10 @@ For ``min f(x) s.t. lbg <= g(x) <= ubg, lbx <= x <= ubx`` (CasADi's NLP form) it
    model made the seed task's first stage run to max_iter (1000 iterations, 65 s, objective
    0.1785) where the unpolished steps ended it in 139 (11 s, 0.2084), and the schedule that
    was valid in 299 s had not finished after 900 s. After
-   ``qp_stalls`` consecutive stalls of a QP variant (plain or elastic) the next ``qp_skip``
+   ``qp.stalls`` consecutive stalls of a QP variant (plain or elastic) the next ``qp.skip``
    solves of it go to Clarabel directly (``qp_fallback_from = "skipped"``), then OSQP again;
    when that first OSQP solve fails too, the next skip period is twice as long (at most
-   ``QP_SKIP_GROWTH`` x ``qp_skip``), and a clean OSQP solve resets it.
+   ``QP_SKIP_GROWTH`` x ``qp.skip``), and a clean OSQP solve resets it.
    If the QP is infeasible, fails, or its multipliers exceed ``elastic_limit``, the elastic
    QP (l1-relaxed rows, weight rho = nu) is solved instead; it always has a solution.
 3. Penalty (``_penalty_update``): ``nu >= margin (grad f'd + d'Bd/2) / (0.9 |c|_1)``
@@ -90,7 +90,7 @@ import numpy as np
 from problems.fields import check_field_types
 from problems.mpcc import NLP
 from solvers.sqp.hessian import ConvexifiedHessian
-from solvers.sqp.qp import ClarabelQP, OsqpQP, Pattern, QPResult
+from solvers.sqp.qp import QP_OK, ClarabelQP, FallbackQP, OsqpQP, Pattern, QPOptions, QPResult
 
 
 @dataclass(frozen=True)
@@ -118,18 +118,8 @@ class SQPOptions:
     prox_min: float = 1e-8
     prox_increase: float = 3.0
     prox_max: float = 1e6
-    # QP subproblem
-    qp: Literal["osqp", "clarabel"] = "osqp"
-    osqp: Mapping[str, Any] = field(default_factory=dict)  # extra OSQP settings
-    qp_eps_max: float = 1e-4
-    qp_eps_min: float = 1e-8
-    qp_projection: bool = True  # remove the QP step's residual in the linearised rows by a least-norm correction
-    qp_fallback: Literal["clarabel"] | None = "clarabel"  # re-solves an OSQP subproblem that stalls (None: off)
-    qp_stalls: int = 2  # after this many consecutive OSQP stalls of a QP variant (0: never) ...
-    qp_skip: int = 5  # ... the next this many solves of that variant go straight to the fallback
-    # an OSQP "solved" whose polish failed counts as a stall: True, False, or "auto" (True when
-    # every Hessian block is eigenvalue-convexified, no large blocks)
-    qp_require_polish: bool | Literal["auto"] = "auto"
+    # QP subproblem: solver, fallback and tolerances (a table, e.g. ``qp = {solver = "clarabel"}``)
+    qp: QPOptions = field(default_factory=QPOptions)
     # penalty and elastic mode
     penalty_init: float = 1.0
     penalty_margin: float = 1.5
@@ -145,6 +135,7 @@ class SQPOptions:
     second_order_correction: Literal["qp", "projection", "off"] = "qp"  # "projection": least-norm, one sparse LU
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "qp", QPOptions.from_value(self.qp))
         check_field_types(self, "options")
         for name in ("steering_weight", "elastic_weight", "mirror_scale", "hessian_multiplier_cap"):
             if not float(getattr(self, name)) > 0:
@@ -164,8 +155,6 @@ class SQPOptions:
 
 
 DEFAULTS: dict[str, Any] = {f.name: getattr(SQPOptions(), f.name) for f in fields(SQPOptions)}
-QP_OK = ("solved", "solved_inaccurate")
-QP_SKIP_GROWTH = 16  # a skip period doubles while OSQP fails right after one, up to this many times qp_skip
 
 
 @dataclass
@@ -254,13 +243,13 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
     t0 = time.perf_counter()
     ckey = (
         "sqp",
-        opts.qp,
-        opts.qp_fallback,
+        opts.qp.solver,
+        opts.qp.fallback,
         int(opts.block_max),
         float(opts.hessian_floor),
         float(opts.mirror_scale),
         bool(opts.augment_equalities),
-        repr(sorted(dict(opts.osqp).items())),
+        repr(sorted(dict(opts.qp.osqp).items())),
     )
     if ckey not in nlp.cache:
         import scipy.sparse as sp
@@ -275,8 +264,8 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         if opts.augment_equalities and m:
             model.attach_rows(jp, nlp.lbg == nlp.ubg)
         pattern = Pattern(model.rows, model.cols, jp)
-        qp = OsqpQP(pattern, opts.osqp) if opts.qp == "osqp" else ClarabelQP(pattern)
-        fallback = ClarabelQP(pattern) if opts.qp == "osqp" and opts.qp_fallback == "clarabel" else None
+        qp = OsqpQP(pattern, opts.qp.osqp) if opts.qp.solver == "osqp" else ClarabelQP(pattern)
+        fallback = ClarabelQP(pattern) if opts.qp.solver == "osqp" and opts.qp.fallback == "clarabel" else None
         nlp.cache[ckey] = (pattern, qp, model, fallback)
     pattern, qp, model, fallback = nlp.cache[ckey]
     build_time = time.perf_counter() - t0
@@ -302,16 +291,10 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
     def eval_fg(xt):
         return timed("eval", F.objective, xt, p), (timed("eval", F.constraints, xt, p) if m else np.zeros(0))
 
-    fallbacks = 0
-    stalls = {False: 0, True: 0}  # consecutive OSQP stalls per variant (plain, elastic)
-    skips = {False: 0, True: 0}  # solves of a variant left to go straight to the fallback
-    qp_stalls, qp_skip = int(opts.qp_stalls), int(opts.qp_skip)
-    skip_len = {False: qp_skip, True: qp_skip}  # doubled while OSQP keeps failing right after a skip period
-    retry = {False: False, True: False}  # the next OSQP solve of a variant is the first after a skip period
-
-    require_polish = opts.qp_require_polish
+    require_polish = opts.qp.require_polish
     if require_polish == "auto":  # exact QP solutions of the block-convexified model; not of a shifted one
         require_polish = model.big_index.size == 0
+    qp_layer = FallbackQP(qp, fallback, opts.qp, require_polish, on_time=timer.add)
 
     def row_rho() -> np.ndarray | None:
         """rho per constraint row of the current row augmentation (None: not augmented)."""
@@ -320,45 +303,9 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
     def solve_qp(p_data, lg, ug, elastic=False, eps=None, q=None, rho=None) -> QPResult:
         q = grad if q is None else q
         rho = nu if rho is None else rho
-        args = (p_data, q, jac_data, lg, ug, nlp.lbx - x, nlp.ubx - x)
-
-        def run_fallback(from_status: str) -> QPResult | None:
-            nonlocal fallbacks
-            fb = fallback.solve(*args, elastic=elastic, rho=rho, eps=eps)
-            timer.add("qp_setup", fb.setup_time)
-            timer.add("qp_solve", fb.solve_time)
-            if fb.status in QP_OK + ("primal_infeasible",) and np.all(np.isfinite(fb.d)):
-                fallbacks += 1
-                fb.fallback_from = from_status
-                return fb
-            return None
-
-        res = None
-        if fallback is not None and skips[elastic] > 0:
-            # OSQP stalled on the last solves of this variant: go straight to the fallback and
-            # try OSQP again after ``qp_skip`` solves (each stall costs OSQP's max_iter ADMM steps)
-            skips[elastic] -= 1
-            retry[elastic] = skips[elastic] == 0
-            res = run_fallback("skipped")
-        if res is None:
-            res = qp.solve(*args, elastic=elastic, rho=rho, eps=eps, warm=warm)
-            timer.add("qp_setup", res.setup_time)
-            timer.add("qp_solve", res.solve_time)
-            exact_enough = res.polished or not require_polish
-            ok = res.status == "solved" and exact_enough and np.all(np.isfinite(res.d))
-            if fallback is not None:
-                if ok:
-                    stalls[elastic], skip_len[elastic] = 0, qp_skip
-                elif retry[elastic]:  # failed again right after a skip period
-                    skip_len[elastic] = min(2 * skip_len[elastic], QP_SKIP_GROWTH * qp_skip)
-                    skips[elastic], stalls[elastic] = skip_len[elastic], 0
-                else:
-                    stalls[elastic] += 1
-                    if stalls[elastic] >= qp_stalls > 0:
-                        skips[elastic], stalls[elastic] = skip_len[elastic], 0
-                retry[elastic] = False
-                if not ok:  # ADMM stalls (or stops unpolished) on these degenerate subproblems: interior point
-                    res = run_fallback(res.status if res.status != "solved" else "unpolished") or res
+        res = qp_layer.solve(
+            p_data, q, jac_data, lg, ug, nlp.lbx - x, nlp.ubx - x, elastic=elastic, rho=rho, eps=eps, warm=warm
+        )
         rho_rows = row_rho()
         if rho_rows is not None and m and np.all(np.isfinite(res.d)):
             res.y_g = res.y_g + rho_rows * (J @ res.d)  # the multipliers of the QP without rho |A d|^2
@@ -404,7 +351,7 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
             status, raw = "error", f"convexification failed: {exc}"
             break
         # ------------------------------------------------------------ QP subproblem
-        eps = float(np.clip(0.1 * max(kkt.pr, kkt.du) * eps_scale, opts.qp_eps_min, opts.qp_eps_max))
+        eps = float(np.clip(0.1 * max(kkt.pr, kkt.du) * eps_scale, opts.qp.eps_min, opts.qp.eps_max))
         lg, ug = nlp.lbg - g, nlp.ubg - g
         res = solve_qp(p_data, lg, ug, eps=eps)
         elastic = False
@@ -432,11 +379,11 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         # ------------------------------------------------------------ QP accuracy
         # OSQP meets eps in the residuals, so the step may violate the linearised rows by up to
         # eps each: near feasibility that is more than the violation itself, and the merit
-        # rejects the step. With qp_projection (the default), correct the step by a least-norm
+        # rejects the step. With qp.projection (the default), correct the step by a least-norm
         # projection.
         viol = _l1_violation(nlp, g)
         viol_lin = _l1_violation(nlp, g + J @ res.d) if m else 0.0
-        if opts.qp_projection and m and viol_lin > 0.0:
+        if opts.qp.projection and m and viol_lin > 0.0:
             d_proj = _project_linearised(nlp, g, J, res.d)
             v_proj = _l1_violation(nlp, g + J @ d_proj)
             if v_proj < viol_lin:
@@ -548,7 +495,7 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         "solve_time": total - build_time,
         "kkt": kkt,
         "penalty": nu,
-        "qp_fallbacks": fallbacks,
+        "qp_fallbacks": qp_layer.fallbacks,
     }
 
 

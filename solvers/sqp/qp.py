@@ -24,10 +24,14 @@ import contextlib
 import os
 import sys
 import time
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from typing import Any, Literal
 
 import numpy as np
 import scipy.sparse as sp
+
+from problems.fields import check_field_types
 
 OSQP_INFTY = 1e30
 
@@ -351,3 +355,102 @@ class ClarabelQP:
         y[il] -= z[ie.size + iu.size :]
         slack = float(np.sum(x[n:])) if elastic else 0.0
         return QPResult(status, x[:n], y[:m], y[m : m + n], slack, int(sol.iterations), t1 - t0, t2 - t1)
+
+
+QP_OK = ("solved", "solved_inaccurate")
+QP_SKIP_GROWTH = 16  # a skip period doubles while OSQP fails right after one, up to this many times ``skip``
+
+
+@dataclass(frozen=True)
+class QPOptions:
+    """The SQP's QP layer (``options.qp``): the primary solver, the fallback for the subproblems
+    it stalls on, and the tolerance range of the primary."""
+
+    solver: Literal["osqp", "clarabel"] = "osqp"
+    osqp: Mapping[str, Any] = field(default_factory=dict)  # extra OSQP settings
+    eps_max: float = 1e-4  # OSQP's eps_abs = eps_rel = clip(0.1 r, eps_min, eps_max), r the KKT residual
+    eps_min: float = 1e-8
+    projection: bool = True  # remove the QP step's residual in the linearised rows by a least-norm correction
+    fallback: Literal["clarabel"] | None = "clarabel"  # re-solves an OSQP subproblem that stalls (None: off)
+    stalls: int = 2  # after this many consecutive OSQP stalls of a QP variant (0: never) ...
+    skip: int = 5  # ... the next this many solves of that variant go straight to the fallback
+    # an OSQP "solved" whose polish failed counts as a stall: True, False, or "auto" (True when
+    # every Hessian block is eigenvalue-convexified, no large blocks)
+    require_polish: bool | Literal["auto"] = "auto"
+
+    def __post_init__(self) -> None:
+        check_field_types(self, "options.qp")
+
+    @classmethod
+    def from_value(cls, value: QPOptions | Mapping[str, Any]) -> QPOptions:
+        if isinstance(value, QPOptions):
+            return value
+        if not isinstance(value, Mapping):
+            raise ValueError(f"options.qp: expected a table of QP options, got {value!r}")
+        unknown = sorted(set(value) - {f.name for f in fields(cls)})
+        if unknown:
+            raise ValueError(f"options.qp.{unknown[0]}: unknown; QP options are {sorted(f.name for f in fields(cls))}")
+        return cls(**dict(value))
+
+
+class FallbackQP:
+    """A primary QP solver with a fallback, and the policy between them for one SQP run.
+
+    An OSQP solve that does not end ``solved`` (ADMM stalls on degenerate subproblems), or
+    ends unpolished while ``require_polish``, is re-solved by the fallback (Clarabel); the
+    result records ``fallback_from``. After ``stalls`` consecutive stalls of a variant (plain
+    or elastic) its next ``skip`` solves go to the fallback directly (``"skipped"``), then the
+    primary again; when that first solve fails too, the next skip period is twice as long (at
+    most ``QP_SKIP_GROWTH x skip``), and a clean primary solve resets it.
+    """
+
+    def __init__(self, primary, fallback, opts: QPOptions, require_polish: bool, on_time=None) -> None:
+        self.primary, self.fallback = primary, fallback
+        self.require_polish = require_polish
+        self.stall_limit, self.skip = int(opts.stalls), int(opts.skip)
+        self.on_time = on_time or (lambda key, dt: None)  # called with ("qp_setup" | "qp_solve", s)
+        self.fallbacks = 0  # results taken from the fallback
+        self._stalls = {False: 0, True: 0}  # consecutive primary stalls per variant (plain, elastic)
+        self._skips = {False: 0, True: 0}  # solves of a variant left to go straight to the fallback
+        self._skip_len = {False: self.skip, True: self.skip}
+        self._retry = {False: False, True: False}  # the next primary solve is the first after a skip period
+
+    def _timed(self, res: QPResult) -> QPResult:
+        self.on_time("qp_setup", res.setup_time)
+        self.on_time("qp_solve", res.solve_time)
+        return res
+
+    def _from_fallback(self, args, elastic: bool, rho: float, eps, from_status: str) -> QPResult | None:
+        fb = self._timed(self.fallback.solve(*args, elastic=elastic, rho=rho, eps=eps))
+        if fb.status in QP_OK + ("primal_infeasible",) and np.all(np.isfinite(fb.d)):
+            self.fallbacks += 1
+            fb.fallback_from = from_status
+            return fb
+        return None
+
+    def solve(self, p_data, q, jac_data, lg, ug, lx, ux, *, elastic=False, rho=0.0, eps=None, warm=None) -> QPResult:
+        args = (p_data, q, jac_data, lg, ug, lx, ux)
+        if self.fallback is not None and self._skips[elastic] > 0:
+            self._skips[elastic] -= 1
+            self._retry[elastic] = self._skips[elastic] == 0
+            res = self._from_fallback(args, elastic, rho, eps, "skipped")
+            if res is not None:
+                return res
+        res = self._timed(self.primary.solve(*args, elastic=elastic, rho=rho, eps=eps, warm=warm))
+        if self.fallback is None:
+            return res
+        ok = res.status == "solved" and (res.polished or not self.require_polish) and np.all(np.isfinite(res.d))
+        if ok:
+            self._stalls[elastic], self._skip_len[elastic] = 0, self.skip
+        elif self._retry[elastic]:  # failed again right after a skip period
+            self._skip_len[elastic] = min(2 * self._skip_len[elastic], QP_SKIP_GROWTH * self.skip)
+            self._skips[elastic], self._stalls[elastic] = self._skip_len[elastic], 0
+        else:
+            self._stalls[elastic] += 1
+            if self._stalls[elastic] >= self.stall_limit > 0:
+                self._skips[elastic], self._stalls[elastic] = self._skip_len[elastic], 0
+        self._retry[elastic] = False
+        if not ok:
+            from_status = res.status if res.status != "solved" else "unpolished"
+            res = self._from_fallback(args, elastic, rho, eps, from_status) or res
+        return res

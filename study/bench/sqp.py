@@ -8,7 +8,7 @@ breakdown per iteration, and time per iteration against N.
 * Breakdown and scaling: one relaxation stage of the seed task from the start point, a fixed
   number of SQP iterations, N = 10 ... 160, each in a fresh process; the time split into
   function evaluation, convexification, QP set-up/update, QP solve and the rest (Python).
-  Twice: the default configuration, and OSQP alone (``qp_fallback=None``), because the
+  Twice: the default configuration, and OSQP alone (``qp = {fallback = None}``), because the
   Clarabel re-solves make an iteration's cost depend on how many OSQP solves stall.
 """
 
@@ -26,7 +26,7 @@ SCALING_ITERS = 15
 RUN_CAP = 30.0  # s per MacMPEC head-to-head run
 PUSH_CAP = 120.0  # s per pushing head-to-head run
 PUSH_PEERS = ("ipopt",)  # solved the shipped scenarios for the success-rate comparison
-SCALING_VARIANTS = {"default": {}, "osqp-only": {"qp_fallback": None}}
+SCALING_VARIANTS = {"default": {}, "osqp-only": {"qp": {"fallback": None}}}
 PERTURB_REL = 1e-10  # relative perturbation of the start point in the robustness runs
 PERTURB_SEEDS = (0, 1, 2, 3)
 PERTURB_CAP = 90.0  # s per robustness run
