@@ -13,11 +13,9 @@ import numpy as np
 from problems import MPCC, Scenario, build_pushing, load_scenario
 from problems.pushing.guess import initial_guess
 from problems.pushing.model import SliderModel
-from study.refine import Refinement, euler_start, interval_defects, on_solved_mesh, refined_mesh, refined_problem
+from study.refine import Refinement, euler_start, interval_defects, refined_mesh, refined_problem
 from study.schedules import Schedule, ScheduleRun, polish_from, run, schedule_from
 from study.validate import validate
-
-Try = tuple[str, MPCC, Schedule, "np.ndarray | None", float]  # name, problem, schedule, start, share of time
 
 
 @dataclass
@@ -108,81 +106,69 @@ def solve(
         mpcc = build_pushing(scenario, transcription=transcription, friction=friction, knots=knots)
         config |= {"transcription": transcription, "friction": friction, "knots": mpcc.meta["knots"]}
     t_build = time.perf_counter() - t0  # s building the MPCC; the solves report their own set-up
-    # (start name, problem, schedule, start point, share of the time left) of each try, the later ones fallbacks
-    starts: list[Try] = [("given" if x0 is not None else "guess", mpcc, sch, x0, 1.0)]
+    # (start name, schedule, start point, share of the time left) of each try, the later ones fallbacks
+    starts: list[tuple[str, Schedule, np.ndarray | None, float]] = [
+        ("given" if x0 is not None else "guess", sch, x0, 1.0)
+    ]
     if not isinstance(problem, MPCC) and transcription == "collocation" and x0 is None:
-        # start from the Euler plan of the same task, solved by the same backend (study.refine),
-        # first on the free mesh (switch detection), then on the fixed one; the default guess
-        # under the full schedule is the last fallback, with the time left.
-        # The seed's Euler (contact at the start of each step): measured the better start.
+        # start from the Euler plan of the same task, solved by the same backend (study.refine);
+        # the default guess under the full schedule is the fallback, with the time left
+        # the seed's Euler (contact at the start of each step): measured the better start
         coarse = build_pushing(scenario, transcription="euler", friction=friction, knots=knots, euler_contact="start")
         first = run(coarse, solver, sch, options=options, time_limit=remaining())
         runs.append((-1, first))
         if validate(coarse, first.x, with_fidelity=False)["success"]:
-            blocks = euler_start(coarse.unpack(first.x))
-            model = SliderModel(mpcc.meta["scenario"])
-            free = build_pushing(
-                scenario, transcription="collocation", friction=friction, knots=knots, switch_detection=True
+            from_euler = initial_guess(
+                mpcc, SliderModel(mpcc.meta["scenario"]), overrides=euler_start(coarse.unpack(first.x))
             )
-            start_free = initial_guess(free, model, overrides=blocks)
-            start_fixed = initial_guess(mpcc, model, overrides=blocks)
             starts = [
-                ("euler", free, from_sigma(EULER_START_SIGMA0), start_free, FREE_MESH_SHARE),
-                ("euler", mpcc, from_sigma(EULER_START_SIGMA0), start_fixed, EULER_START_SHARE),
-                ("guess", mpcc, sch, None, 1.0),
+                ("euler", from_sigma(EULER_START_SIGMA0), from_euler, EULER_START_SHARE),
+                ("guess", sch, None, 1.0),
             ]
     ref = refinement_from(refinement, mpcc) if with_fidelity else None  # refinement is judged by the replay
     if ref is not None:
         config["refinement"] = ref.to_dict()
 
-    def attempt(tries: list[Try], round_: int, from_plan: MPCC | None = None) -> tuple[MPCC, Any, dict[str, Any]]:
-        """Solve the first of ``tries`` (name, problem, schedule, start point or None for the
-        problem's own ``x0``, share of the time left) whose point is valid; the later ones are
-        fallbacks; ``metrics["start"]`` names the one that gave the point. A point of a free
-        mesh (switch detection) is returned as a point of the fixed-mesh MPCC on its solved
-        mesh. Every solve tried is recorded in ``runs`` under ``round_``.
-        ``from_plan``: a problem whose ``x0`` is a valid plan interpolated onto a finer mesh,
-        so first only the branch it identifies is polished. (The Euler start is not such a
-        plan: its forces act over whole steps, and the branch it gives collocation's
-        midpoints is not feasible.)"""
+    def attempt(
+        problem: MPCC, tries: list[tuple[str, Schedule, np.ndarray | None, float]], round_: int, from_plan: bool = False
+    ):
+        """Solve under the first of ``tries`` (name, schedule, start point or None for
+        ``problem.x0``, share of the time left) whose point is valid; the later ones are
+        fallbacks; ``metrics["start"]`` names the one that gave the point. Every solve tried
+        is recorded in ``runs`` under ``round_`` (its stages, iterations and time count).
+        ``from_plan``: ``problem.x0`` is a valid plan interpolated onto a finer mesh, so first
+        only the branch it identifies is polished. (The Euler start is not such a plan: its
+        forces act over whole steps, and the branch it gives collocation's midpoints is not
+        feasible.)"""
 
-        def plan_of(problem: MPCC, x: np.ndarray) -> tuple[MPCC, np.ndarray]:
-            return on_solved_mesh(problem, x) if problem.meta.get("switch_detection") else (problem, x)
+        def accept(x: np.ndarray) -> bool:
+            return bool(validate(problem, x, with_fidelity=False)["success"])
 
-        def acceptor(problem: MPCC):
-            return lambda x: bool(validate(*plan_of(problem, x), with_fidelity=False)["success"])
-
-        if from_plan is not None:
-            res = polish_from(
-                from_plan, solver, from_plan.x0, options=options, accept=acceptor(from_plan), time_limit=remaining()
-            )
+        if from_plan:
+            res = polish_from(problem, solver, problem.x0, options=options, accept=accept, time_limit=remaining())
             runs.append((round_, res))
             if res.polished:
-                return from_plan, res, validate(from_plan, res.x, with_fidelity=with_fidelity) | {"start": "plan"}
-        for name, problem_, schedule, start, share in tries:
+                return res, validate(problem, res.x, with_fidelity=with_fidelity) | {"start": "plan"}
+        for name, schedule, start, share in tries:
             left = remaining()
             res = run(
-                problem_,
+                problem,
                 solver,
                 schedule,
                 options=options,
-                accept=acceptor(problem_),
+                accept=accept,
                 time_limit=None if left is None else share * left,
                 x0=start,
             )
             runs.append((round_, res))
-            plan, res.x = plan_of(problem_, res.x)
-            metrics = validate(plan, res.x, with_fidelity=with_fidelity) | {
-                "start": name,
-                "switch_detection": bool(problem_.meta.get("switch_detection")),
-            }
+            metrics = validate(problem, res.x, with_fidelity=with_fidelity) | {"start": name}
             left = remaining()
             if metrics["success"] or (left is not None and left <= 0):
                 break
-        return plan, res, metrics
+        return res, metrics
 
-    mpcc, res, metrics = attempt(starts, 0)
-    start_used, switch_detection = metrics["start"], metrics.get("switch_detection", False)
+    res, metrics = attempt(mpcc, starts, 0)
+    start_used = metrics["start"]
     rounds = 0
     warm = from_sigma(REFINE_SIGMA0)
     if ref is not None:
@@ -197,9 +183,7 @@ def solve(
             if len(mesh) > ref.max_knots:
                 break
             finer = refined_problem(mpcc, res.x, mesh)
-            _, res_f, metrics_f = attempt(
-                [("plan", finer, warm, None, 1.0), ("plan", finer, sch, None, 1.0)], rounds + 1, finer
-            )
+            res_f, metrics_f = attempt(finer, [("plan", warm, None, 1.0), ("plan", sch, None, 1.0)], rounds + 1, True)
             rounds += 1
             if not metrics_f["success"]:
                 break
@@ -207,7 +191,6 @@ def solve(
         metrics["refinement_rounds"] = rounds
         metrics["knots_final"] = mpcc.meta["knots"]
     metrics["start"] = start_used  # "euler", "guess" or "given": the start of the first solve that counted
-    metrics["switch_detection"] = switch_detection  # whether that solve's mesh was free
     wall = time.perf_counter() - t0
     return RunRecord(
         problem=mpcc.name,
@@ -234,7 +217,6 @@ def solve(
 
 
 EULER_START_SIGMA0 = 1e-4  # sigma0 of a collocation solve that starts from the Euler plan
-FREE_MESH_SHARE = 0.5  # of the time left that the free-mesh solve from the Euler start may take
 EULER_START_SHARE = 0.5  # of the time left that the Euler start may take before the default guess is tried
 REFINE_SIGMA0 = 1e-5  # sigma0 of the re-solves: they start from a complementary plan
 

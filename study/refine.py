@@ -142,25 +142,6 @@ def refined_problem(mpcc: MPCC, x: np.ndarray, mesh: np.ndarray) -> MPCC:
     )
 
 
-def on_solved_mesh(mpcc: MPCC, x: np.ndarray) -> tuple[MPCC, np.ndarray]:
-    """A point of a switch-detecting collocation MPCC as the fixed-mesh MPCC on its solved
-    interval lengths (scaled to sum to the horizon) and the point without ``hmesh``."""
-    b = mpcc.blocks["hmesh"]
-    h = np.asarray(x[b.start : b.start + b.size], float)
-    meta = mpcc.meta
-    fixed = build(
-        meta["scenario"],
-        transcription="collocation",
-        friction=meta["friction"],
-        mesh=h * meta["scenario"].horizon / h.sum(),
-        speed_smoothing=meta["speed_smoothing"],
-        smoothing=meta["smoothing"],
-    )
-    xf = np.asarray(x[: fixed.nx], float).copy()
-    fixed.x0 = xf.copy()
-    return fixed, xf
-
-
 def euler_start(plan: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """Collocation start blocks from the blocks of an Euler plan on the same mesh with
     ``euler_contact="start"``: knot states as they are, controls and forces with the last one
@@ -177,12 +158,4 @@ def euler_start(plan: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     }
 
 
-__all__ = [
-    "Refinement",
-    "euler_start",
-    "on_solved_mesh",
-    "interpolate_plan",
-    "interval_defects",
-    "refined_mesh",
-    "refined_problem",
-]
+__all__ = ["Refinement", "euler_start", "interpolate_plan", "interval_defects", "refined_mesh", "refined_problem"]

@@ -127,8 +127,6 @@ def initial_guess(mpcc: MPCC, model: SliderModel, overrides: dict[str, np.ndarra
         speeds.append(s)
     put("fdir", np.array(dirs))
     put("speed", np.array(speeds))
-    if "hmesh" in blocks:  # free interval lengths (switch detection) start at the given mesh
-        put("hmesh", h)
     for name, value in overrides.items():
         put(name, np.asarray(value, float))
     return np.clip(x0, mpcc.lbx, mpcc.ubx)

@@ -87,21 +87,6 @@ contact-point acceleration that no contact force can meet
 (The seed's printed cubic coefficient ``b`` is inconsistent with these midpoint formulas,
 which follow from the Hermite conditions; we use the midpoint formulas.)
 
-Switch detection (``switch_detection=True``; FESD, Nurkanovic et al.). A switch inside an
-interval (contact made or broken, the slider breaking away or coming to rest) is what no
-fixed-mesh polynomial follows. The interval lengths become variables ``h_n`` in
-``[0.5, 1.5] hbar_n`` around the given mesh ``hbar``, with ``sum_n h_n = T``, and the pairs
-that forbid a switch inside interval n::
-
-    lambda_n perp gap_{n+1},  lambda_n perp slip_{n+1},  lambda_{n+1} perp gap_n,  lambda_{n+1} perp slip_n
-    s_j perp 1 - |d_k|^2   (complementarity friction; j != k among the interval's moving points)
-
-so a switch can only happen where an interval ends, and the optimiser moves the boundary
-there. Step equilibration ``MESH_PENALTY sum_n (h_n - hbar_n)^2`` (s^2) removes the spare
-freedom of lengths that no switch needs. ``hmesh`` comes last in x, so the other blocks are
-where they are on the fixed mesh ``h``: the same x without ``hmesh`` is a point of the
-fixed-mesh MPCC on the solved mesh, where it is validated.
-
 Cost (seed IV.A): ``sum_{n<N} (e_n'Q e_n + u_n'R u_n) h + e_N'Q e_N`` with ``e_n`` the slider
 pose error to the goal (Euler); collocation integrates the same running cost by Simpson's
 rule, ``sum_n h_n/6 (l_n + 4 l_c + l_{n+1})``, plus the same terminal term. Start state fixed;
@@ -128,8 +113,6 @@ TRANSCRIPTIONS = ("euler", "collocation")
 FRICTIONS = ("seed", "complementarity")
 EulerContact = Literal["end", "start"]
 EULER_CONTACTS = ("end", "start")
-MESH_RANGE = (0.5, 1.5)  # free interval lengths within these multiples of the given mesh's
-MESH_PENALTY = 1.0  # 1/s^2 weight of the step-equilibration term sum_n (h_n - hbar_n)^2
 DEFAULT_SMOOTHING = {"euler": "sqrt", "collocation": "huber"}  # measured choices, see module docstring
 
 
@@ -201,7 +184,6 @@ def build(
     smoothing: str | None = None,
     mesh: np.ndarray | None = None,
     euler_contact: EulerContact = "end",
-    switch_detection: bool = False,
 ) -> MPCC:
     """Build the pushing MPCC of a scenario. ``guess`` overrides blocks of the start point;
     ``speed_smoothing`` is delta (m/s) of the seed friction's ``|v|_delta`` and ``smoothing``
@@ -209,10 +191,7 @@ def build(
     ``mesh`` (collocation only) gives the N interval lengths h_n (s, summing to the horizon);
     default: N equal intervals. ``euler_contact`` (Euler only): where step n's force acts and
     meets its contact rows, ``"end"`` (x_{n+1}, default) or ``"start"`` (x_n, the seed's; the
-    start point :func:`study.api.solve` builds for collocation). ``switch_detection``
-    (collocation only): the interval lengths become variables ``hmesh`` around ``mesh``, with
-    the cross-complementarity pairs that put contact and stick-slip switches on interval
-    boundaries (module docstring, "Switch detection")."""
+    start point :func:`study.api.solve` builds for collocation)."""
     if not speed_smoothing > 0:
         raise ValueError(f"speed_smoothing: must be > 0 m/s, got {speed_smoothing!r}")
     smoothing = DEFAULT_SMOOTHING.get(transcription, "sqrt") if smoothing is None else smoothing
@@ -222,8 +201,6 @@ def build(
         raise ValueError(f"transcription: {transcription!r} is not one of {TRANSCRIPTIONS}")
     if friction not in FRICTIONS:
         raise ValueError(f"friction: {friction!r} is not one of {FRICTIONS}")
-    if switch_detection and transcription != "collocation":
-        raise ValueError("switch_detection: a free mesh is for transcription='collocation' only")
     if euler_contact not in EULER_CONTACTS:
         raise ValueError(f"euler_contact: {euler_contact!r} is not one of {EULER_CONTACTS}")
     colloc = transcription == "collocation"
@@ -260,11 +237,6 @@ def build(
     W = V.add("w", n_np, M, 0.0, 1.0)
     DIR = V.add("fdir", n_fric, 2 * S, -1.0, 1.0)
     SPD = V.add("speed", n_fric, S, 0.0, np.inf)
-    if switch_detection:  # last, so that the other blocks lie where they lie on a fixed mesh
-        HM = V.add("hmesh", N, 1, MESH_RANGE[0] * hs[:, None], MESH_RANGE[1] * hs[:, None])
-        hs_sym = [HM[n, 0] for n in range(N)]
-    else:
-        hs_sym = list(hs)
     x_start = np.r_[scenario.start, scenario.pusher_start, np.zeros(5)]
     V.bound("X", (0, slice(None)), x_start, x_start)
     goal, tol = np.asarray(scenario.goal), np.asarray(scenario.goal_tolerance)
@@ -346,24 +318,6 @@ def build(
             V.bound("speed", (j, slice(None)), 0.0, 0.0)
             fdirs[j] = fdirs[1 if j == 0 else 2 * N - 1]
 
-        def cross_complementarity(n: int) -> None:
-            """Interval n holds no switch: each knot's force against the other knot's gap and
-            slip, and (complementarity friction) each point's speed against every other
-            point's ``1 - |d|^2`` in the interval, so contact and motion modes are constant
-            inside it and change only at its boundaries."""
-            for a, b in ((n, n + 1), (n + 1, n)):
-                C.pair(LAM[a, :].T, GAP[2 * b, :].T, f"cross-contact[{n}]")
-                C.pair(LAM[a, :].T, SLIP[2 * b, :].T, f"cross-noslip[{n}]")
-            if friction != "complementarity":
-                return
-            moving = [j for j in (2 * n, 2 * n + 1, 2 * n + 2) if j not in rest_knots]
-            for j in moving:
-                for k in moving:
-                    if j != k:
-                        for i in range(S):
-                            d_k = DIR[k, 2 * i : 2 * i + 2]
-                            C.pair(SPD[j, i], 1.0 - ca.sumsqr(d_k), f"cross-friction[{n},{i}]")
-
         def f_at(j: int, x: ca.SX, u: ca.SX, lam: ca.SX, ft: ca.SX) -> ca.SX:
             return model.state_derivative(x, u, lam, ft, fdirs[j])
 
@@ -374,19 +328,14 @@ def build(
         for n in range(N):
             xc = XC[n, :].T
             C.tag = f"collocation[{n}]"
-            C.eq(xc - hermite_midpoint(xs[n], xs[n + 1], fk[n], fk[n + 1], hs_sym[n]))
+            C.eq(xc - hermite_midpoint(xs[n], xs[n + 1], fk[n], fk[n + 1], hs[n]))
             lam_c = (LAM[n, :] + LAM[n + 1, :]).T / 2
             ft_c = (FT[n, :] + FT[n + 1, :]).T / 2
             uc = UC[n, :].T
-            xdot_c = hermite_midpoint_slope(xs[n], xs[n + 1], fk[n], fk[n + 1], hs_sym[n])
+            xdot_c = hermite_midpoint_slope(xs[n], xs[n + 1], fk[n], fk[n + 1], hs[n])
             C.eq(xdot_c - f_at(2 * n + 1, xc, uc, lam_c, ft_c))
             contact(2 * n + 1, xc, lam_c, ft_c, pair_with=(LAM[n, :].T, LAM[n + 1, :].T))
             outside(2 * n + 1, xc)
-        if switch_detection:
-            C.tag = "mesh"
-            C.eq(sum(hs_sym) - scenario.horizon)
-            for n in range(N):
-                cross_complementarity(n)
 
     # ------------------------------------------------------------------ objective
     Q, R = np.diag(scenario.Q), np.diag(scenario.R)
@@ -399,7 +348,7 @@ def build(
             return ca.bilin(Q, e) + ca.bilin(R, u)
 
         f = sum(
-            hs_sym[n]
+            hs[n]
             / 6
             * (
                 running(err[n], U[n, :].T)
@@ -408,8 +357,6 @@ def build(
             )
             for n in range(N)
         ) + ca.bilin(Q, err[N])
-        if switch_detection:  # step equilibration: no spare freedom in the interval lengths
-            f += MESH_PENALTY * sum((hs_sym[n] - hs[n]) ** 2 for n in range(N))
 
     mpcc = MPCC(
         x=V.x,
@@ -432,8 +379,7 @@ def build(
             "friction": friction,
             "knots": N,
             "dt": h,
-            "mesh": hs,  # with switch_detection: the mesh the free lengths start from
-            "switch_detection": switch_detection,
+            "mesh": hs,
             "times": np.r_[0.0, np.cumsum(hs)],
             "force_interpolation": "quadratic" if colloc else "previous",
             "euler_contact": None if colloc else euler_contact,
