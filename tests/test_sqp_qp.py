@@ -128,3 +128,23 @@ def test_an_unpolished_osqp_solution_is_resolved_by_the_fallback(hs71, rosenbroc
     back = get("sqp").solve(rb, rb.x0, rb.p_value, options={"qp": {"osqp": {"polishing": False}, "skip": 1}})
     marks = "".join(t["qp_fallback_from"][0] for t in back.trace[:-1])
     assert marks.startswith("uusussussssu") and back.status == "converged"
+
+
+def test_a_run_does_not_depend_on_the_run_before_it_on_the_same_problem():
+    """Two runs from the same start on one relaxed NLP (which caches the QP's sparsity pattern):
+    the second starts with fresh QP workspaces, so both take the same path to the bit.
+    Collocation: its large Hessian blocks are shifted, OSQP's unpolished ADMM steps are used,
+    and those depend on where ADMM starts."""
+    from problems import build_pushing
+    from study.relaxation import relax
+
+    mpcc = build_pushing("seed", transcription="collocation")
+    nlp = relax(mpcc, "scholtes")
+    p = np.r_[nlp.p_value[:-1], 1e-2] if nlp.p_value.size else nlp.p_value
+    sqp = get("sqp")
+    first = sqp.solve(nlp, nlp.x0, p, options={"max_iter": 8})
+    other = sqp.solve(nlp, first.x, p, options={"max_iter": 8})  # leaves its own last QP behind
+    again = sqp.solve(nlp, nlp.x0, p, options={"max_iter": 8})
+    assert other.iterations > 0 and not np.array_equal(other.x, first.x)
+    assert again.iterations == first.iterations
+    np.testing.assert_array_equal(again.x, first.x)

@@ -241,15 +241,14 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
 
     # ---------------------------------------------------------------- set-up (patterns, QP object)
     t0 = time.perf_counter()
+    # the sparsity pattern and the Hessian model's block structure are cached on the NLP; the QP
+    # solvers' workspaces are fresh for every run, so a run never depends on the one before it
     ckey = (
         "sqp",
-        opts.qp.solver,
-        opts.qp.fallback,
         int(opts.block_max),
         float(opts.hessian_floor),
         float(opts.mirror_scale),
         bool(opts.augment_equalities),
-        repr(sorted(dict(opts.qp.osqp).items())),
     )
     if ckey not in nlp.cache:
         import scipy.sparse as sp
@@ -263,11 +262,10 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
         )
         if opts.augment_equalities and m:
             model.attach_rows(jp, nlp.lbg == nlp.ubg)
-        pattern = Pattern(model.rows, model.cols, jp)
-        qp = OsqpQP(pattern, opts.qp.osqp) if opts.qp.solver == "osqp" else ClarabelQP(pattern)
-        fallback = ClarabelQP(pattern) if opts.qp.solver == "osqp" and opts.qp.fallback == "clarabel" else None
-        nlp.cache[ckey] = (pattern, qp, model, fallback)
-    pattern, qp, model, fallback = nlp.cache[ckey]
+        nlp.cache[ckey] = (Pattern(model.rows, model.cols, jp), model)
+    pattern, model = nlp.cache[ckey]
+    qp = OsqpQP(pattern, opts.qp.osqp) if opts.qp.solver == "osqp" else ClarabelQP(pattern)
+    fallback = ClarabelQP(pattern) if opts.qp.solver == "osqp" and opts.qp.fallback == "clarabel" else None
     build_time = time.perf_counter() - t0
 
     x = np.clip(np.asarray(x0, float), nlp.lbx, nlp.ubx)

@@ -53,8 +53,7 @@ def perturbed_starts(
         z = np.random.default_rng(k).standard_normal(base.size) if k else np.zeros(base.size)
         x0 = base + rel * np.maximum(1.0, np.abs(base)) * z
         for s in solvers:
-            # a fresh MPCC per run: the SQP keeps its OSQP objects (and their last iterate) in the
-            # problem's cache, so a shared MPCC would make a run depend on the one before it
+            # a fresh MPCC per run, as each user's run would have
             mpcc = build_pushing(load_scenario(scenario))
             rec = solve(mpcc, solver=s, schedule="scholtes", time_limit=cap, with_fidelity=False, x0=x0)
             rows.append(
