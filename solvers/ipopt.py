@@ -2,8 +2,15 @@
 
 Options (with defaults): ``max_iter`` 3000 (per stage), ``tol`` 1e-8, ``max_cpu_time`` (s) 600,
 ``print_level`` 0, ``linear_solver`` "mumps", ``mu_strategy`` "adaptive",
-``warm_start_duals`` True (use the multipliers passed in), and any other key is passed to
-Ipopt as is.
+``perturb_always_cd`` "yes", ``warm_start_duals`` True (use the multipliers passed in), and
+any other key is passed to Ipopt as is.
+
+``perturb_always_cd``: the relaxed MPCCs' constraint Jacobians are rank-deficient wherever a
+pair is near its corner, and Ipopt by default regularises the constraint block (delta_c) only
+after a factorisation has reported the matrix singular, which costs extra factorisations in
+every such iteration; with the regularisation always on, the degenerate collocation stages
+run several times faster and reach plans they did not reach within the time limit
+(docs/decisions.md).
 """
 
 from __future__ import annotations
@@ -26,6 +33,7 @@ DEFAULTS: dict[str, Any] = {
     "print_level": 0,
     "linear_solver": "mumps",
     "mu_strategy": "adaptive",
+    "perturb_always_cd": "yes",
 }
 
 _STATUS = {

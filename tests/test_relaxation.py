@@ -55,9 +55,14 @@ def test_each_scheme_reaches_the_known_solution(scheme, name):
 
 
 def test_exact_scheme_stalls_on_scholtes3_and_the_record_says_so():
-    """Unrelaxed G.H <= 0 has no interior: Ipopt stops at (1e-4, 1e-4) area claiming convergence."""
+    """Unrelaxed G.H <= 0 has no interior: Ipopt with its own regularisation stops in the
+    (1e-4, 1e-4) area claiming convergence, and the record says it failed. (With the
+    adapter's always-on regularisation of the constraint block, ``perturb_always_cd``, it
+    reaches the solution.)"""
     mpcc = PROBLEMS["scholtes3"]()
-    rec = solve(mpcc, solver="ipopt", schedule="exact")
+    regularised = solve(mpcc, solver="ipopt", schedule="exact")
+    assert regularised.success and classify(mpcc, regularised.x, regularised.objective, True) == "solved"
+    rec = solve(mpcc, solver="ipopt", schedule="exact", options={"perturb_always_cd": "no"})
     assert len(rec.stages) == 1 and rec.stages[0]["kind"] == "relax"  # one solve, no polish
     assert not rec.success
     assert rec.metrics["complementarity"] > 1e-6

@@ -84,12 +84,17 @@ def test_a_sign_row_of_a_bounded_variable_is_left_to_its_bound():
 @pytest.mark.parametrize("scheme", [s for s in SCHEMES if s != "exact"])
 def test_the_relaxed_stages_approach_complementarity_as_sigma_falls(scheme):
     """Judged before any polish (``polish: false``): the last relaxed stage's complementarity
-    falls with sigma, from a start that is not the solution (bard1's start is x = 0)."""
+    falls with sigma, from a start that is not the solution (bard1's start is x = 0).
+    The homotopy of each scheme is what is tested, so Ipopt runs with its own regularisation
+    (``perturb_always_cd`` off): with the adapter's always-on delta_c the smoothing path ends
+    its last relaxed stage at bard1's other stationary value 25 (the polish then decides), and
+    the penalty path is complementary to 1e-8 from its first stage on."""
     mpcc = PROBLEMS["bard1"]()
     out = run(
         mpcc,
         "ipopt",
         {"scheme": scheme, "sigma0": 1.0, "kappa": 0.1, "max_stages": 6, "polish": False, "comp_tol": 1e-14},
+        options={"perturb_always_cd": "no"},
     )
     stages = [s for s in out.stages if s.kind == "relax" and s.accepted]
     assert len(stages) >= 4, [(s.sigma, s.status) for s in out.stages]
