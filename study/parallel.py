@@ -1,8 +1,8 @@
 """Process pools for independent runs, one BLAS/OpenMP thread per worker.
 
-Two workers on two cores that each start a multi-threaded BLAS oversubscribe the machine:
-measured here, SLSQP's iterations on the seed task slowed from 0.24 s to 2-5 s. Each worker
-therefore limits its native thread pools to one thread (``threadpoolctl``) before solving.
+Two workers on two cores that each start a multi-threaded BLAS oversubscribe the machine
+and every iteration slows down (docs/decisions.md). Each worker therefore limits its native
+thread pools to one thread (``threadpoolctl``) before solving.
 """
 
 from __future__ import annotations

@@ -135,7 +135,7 @@ def test_interrupted_study_resumes_without_loss_or_duplicates(tmp_path):
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "study", "study", str(cfg_file), "--out", str(out), "--workers", "1", "--quiet"]
     env = os.environ | {"PYTHONPATH": str(Path(__file__).resolve().parents[1])}
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, process_group=0)
     runs = out / "runs"
     deadline = time.time() + 120
     while time.time() < deadline and len(list(runs.glob("*.json"))) < 1:

@@ -50,9 +50,8 @@ tied to the velocity it acts against over the step: with Euler the friction of s
 tied to the velocity at the END of the step, ``v_{n+1}`` (as time-stepping methods do; the
 last step, ending at rest by constraint, keeps static friction ``|d_i|^2 <= 1``); with
 collocation a rest knot takes the friction of the adjacent midpoint (the one-sided limit
-of the motion next to it). Measured on the seed task, collocation with complementarity
-friction: free friction at the rest knots gave a valid plan that drifted 25.5 mm in the
-force replay; tied, 0.01 mm.
+of the motion next to it); free friction at the rest knots gives valid plans that drift
+in the force replay (docs/modelling.md).
 
 At a collocation midpoint the contact force is the mean of the two knot forces; its pairs
 are written per knot force, ``lambda_n perp gap_c`` and ``lambda_{n+1} perp gap_c`` (the same

@@ -21,17 +21,11 @@ For ``min f(x) s.t. lbg <= g(x) <= ubg, lbx <= x <= ubx`` (CasADi's NLP form) it
    An OSQP solve that does not end ``solved`` (ADMM stalls on these degenerate QPs), or with
    ``qp.require_polish`` ends ``solved`` but unpolished, is re-solved by Clarabel
    (``qp.fallback``, ``FallbackQP``; the trace records ``qp_fallback_from``, ``"unpolished"`` for the latter).
-   Why unpolished counts: the relaxed pushing QPs are nearly flat in the contact variables
-   (curvature 1e-8 ... 1e-2 along the difference of two solutions), OSQP's polish fails on
-   almost all of them, and its ADMM point then differs from the QP's solution by 2 ... 100 % of
-   the step even at eps = 1e-6 (measured on sampled iterates of the rectangle task); with those
-   steps the SQP crawled (rectangle, first stage: 1000 iterations, objective 0.2206, where
-   exact QP solutions reach 0.2032 and the KKT tolerances in 608). The default ``"auto"``
-   requires the polish when every Hessian block is eigenvalue-convexified (Euler, MacMPEC),
-   not when large blocks get a shift (collocation): there, exact solutions of the shifted
-   model made the seed task's first stage run to max_iter (1000 iterations, 65 s, objective
-   0.1785) where the unpolished steps ended it in 139 (11 s, 0.2084), and the schedule that
-   was valid in 299 s had not finished after 900 s. After
+   Unpolished counts because the relaxed pushing QPs are nearly flat in the contact
+   variables, OSQP's polish fails on almost all of them and its ADMM point is then far from
+   the QP's solution; the default ``"auto"`` requires the polish when every Hessian block is
+   eigenvalue-convexified (Euler, MacMPEC), not when large blocks get a shift (collocation),
+   where exact solutions of the shifted model slow the SQP down (docs/sqp.md). After
    ``qp.stalls`` consecutive stalls of a QP variant (plain or elastic) the next ``qp.skip``
    solves of it go to Clarabel directly (``qp_fallback_from = "skipped"``), then OSQP again;
    when that first OSQP solve fails too, the next skip period is twice as long (at most
