@@ -75,6 +75,7 @@ def turning_push():
     return build_pushing(sc, transcription="collocation", friction="seed")
 
 
+@pytest.mark.slow
 def test_sticking_push_on_a_turning_slider_is_feasible_only_with_a_midpoint_control(turning_push):
     mpcc = turning_push
     nlp = sticking_branch(mpcc, side=1)

@@ -52,6 +52,7 @@ def rotate_plan(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_a_faithful_plan_executes_open_loop_within_tolerance(rotate_plan):
     r = run("execute", str(rotate_plan))
     assert r.returncode == 0, r.stdout + r.stderr
@@ -61,6 +62,7 @@ def test_a_faithful_plan_executes_open_loop_within_tolerance(rotate_plan):
     assert o["max_tracking_error"] < 2e-3  # the pusher follows its commanded motion
 
 
+@pytest.mark.slow
 def test_perturbed_trials_are_seeded(rotate_plan):
     import pandas as pd
 
@@ -78,6 +80,7 @@ def test_perturbed_trials_are_seeded(rotate_plan):
     assert a[0] != a[1]  # each trial has a world of its own
 
 
+@pytest.mark.slow
 def test_bad_execute_input_is_exit_2_and_writes_nothing(tmp_path, rotate_plan):
     r = run("execute", str(tmp_path / "nowhere"))
     assert r.returncode == 2 and "has no result.json" in r.stderr and "Traceback" not in r.stderr
@@ -93,6 +96,7 @@ def test_bad_execute_input_is_exit_2_and_writes_nothing(tmp_path, rotate_plan):
     assert sorted(p.name for p in rotate_plan.iterdir()) == before
 
 
+@pytest.mark.slow
 def test_an_euler_plan_is_pushed_not_kicked(tmp_path):
     # Oracle: Drake, which moves the pusher as planned and knows nothing of the force plan. A
     # plan whose force acts where a standing pusher only touches the slider (contact written

@@ -61,6 +61,7 @@ def test_our_hermite_simpson_matches_drake_direct_collocation():
     np.testing.assert_allclose(a["U"], b["U"], atol=1e-7)
 
 
+@pytest.mark.slow
 def test_a_run_leaves_no_files_behind(tmp_path, monkeypatch):
     # SNOPT writes fort.* files into the working directory unless its print file is placed
     import tempfile

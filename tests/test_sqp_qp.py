@@ -45,7 +45,7 @@ def _qp_objective(pat: Pattern, args, res, rho: float) -> float:
     return float(0.5 * res.d @ (B @ res.d) + args[1] @ res.d + rho * res.slack)
 
 
-@pytest.mark.parametrize("case", range(4))
+@pytest.mark.parametrize("case", [0, pytest.param(1, marks=pytest.mark.slow), 2, 3])  # case 1 is the long one
 def test_osqp_and_clarabel_subproblems_match_cvxpy(case):
     """Catches a wrong matrix assembly (pattern maps, signs of multipliers) that an outer loop would hide.
 
@@ -130,6 +130,7 @@ def test_an_unpolished_osqp_solution_is_resolved_by_the_fallback(hs71, rosenbroc
     assert marks.startswith("uusussussssu") and back.status == "converged"
 
 
+@pytest.mark.slow
 def test_a_run_does_not_depend_on_the_run_before_it_on_the_same_problem():
     """Two runs from the same start on one relaxed NLP (which caches the QP's sparsity pattern):
     the second starts with fresh QP workspaces, so both take the same path to the bit.
