@@ -84,7 +84,7 @@ import numpy as np
 from problems.fields import check_field_types
 from problems.mpcc import NLP
 from solvers.sqp.hessian import ConvexifiedHessian
-from solvers.sqp.qp import QP_OK, ClarabelQP, FallbackQP, OsqpQP, Pattern, QPOptions, QPResult
+from solvers.sqp.qp import QP_OK, FallbackQP, Pattern, QPOptions, QPResult
 
 
 @dataclass(frozen=True)
@@ -258,8 +258,6 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
             model.attach_rows(jp, nlp.lbg == nlp.ubg)
         nlp.cache[ckey] = (Pattern(model.rows, model.cols, jp), model)
     pattern, model = nlp.cache[ckey]
-    qp = OsqpQP(pattern, opts.qp.osqp) if opts.qp.solver == "osqp" else ClarabelQP(pattern)
-    fallback = ClarabelQP(pattern) if opts.qp.solver == "osqp" and opts.qp.fallback == "clarabel" else None
     build_time = time.perf_counter() - t0
 
     x = np.clip(np.asarray(x0, float), nlp.lbx, nlp.ubx)
@@ -286,7 +284,7 @@ def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, optio
     require_polish = opts.qp.require_polish
     if require_polish == "auto":  # exact QP solutions of the block-convexified model; not of a shifted one
         require_polish = model.big_index.size == 0
-    qp_layer = FallbackQP(qp, fallback, opts.qp, require_polish, on_time=timer.add)
+    qp_layer = FallbackQP.for_pattern(pattern, opts.qp, require_polish, on_time=timer.add)
 
     def row_rho() -> np.ndarray | None:
         """rho per constraint row of the current row augmentation (None: not augmented)."""

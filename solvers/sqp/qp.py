@@ -404,6 +404,14 @@ class FallbackQP:
     most ``QP_SKIP_GROWTH x skip``), and a clean primary solve resets it.
     """
 
+    @classmethod
+    def for_pattern(cls, pattern: Pattern, opts: QPOptions, require_polish: bool, on_time=None) -> FallbackQP:
+        """Fresh solvers on ``pattern``: ``opts.solver`` as the primary, Clarabel as the
+        fallback when the primary is OSQP and ``opts.fallback`` asks for it."""
+        primary = OsqpQP(pattern, opts.osqp) if opts.solver == "osqp" else ClarabelQP(pattern)
+        fallback = ClarabelQP(pattern) if opts.solver == "osqp" and opts.fallback == "clarabel" else None
+        return cls(primary, fallback, opts, require_polish, on_time)
+
     def __init__(self, primary, fallback, opts: QPOptions, require_polish: bool, on_time=None) -> None:
         self.primary, self.fallback = primary, fallback
         self.require_polish = require_polish
