@@ -59,55 +59,71 @@ def bench_case(transcription: str, friction: str, knots: int | None, repeats: in
 
 
 FIDELITY_KNOTS = (10, 20, 30, 40, 60, 80)  # Euler meshes tried for a faithful plan
+FIDELITY_REPEATS = 3  # runs per configuration; the table gives the median wall time
 
 
-def fidelity_section() -> list[str]:
+def fidelity_section(repeats: int = FIDELITY_REPEATS) -> list[str]:
     """Time to a faithful plan on the seed task (Ipopt, seed friction): Euler at growing N
-    until its replay is within the fidelity limits, against collocation from N = 10 with
-    its Euler start and mesh refinement. One run each, in this process, one after another."""
+    (one run each) until its replay is within the fidelity limits; then that Euler N and
+    collocation from N = 10 (Euler start, mesh refinement) ``repeats`` times each, in turn,
+    so that both see the same machine. The ratio is of the median wall times."""
     from study.api import solve
     from study.validate import FIDELITY_POS, FIDELITY_THETA
 
-    rows = []
+    def one(transcription: str, knots: int):
+        return solve("seed", solver="ipopt", transcription=transcription, friction="seed", knots=knots, time_limit=300)
 
-    def row(rec, label: str) -> dict:
+    def row(recs: list, label: str) -> dict:
+        rec = recs[-1]
         m = rec.metrics
+        walls = [r.wall_time for r in recs]
         return {
             "transcription": label,
             "knots": m.get("knots_final", rec.config["knots"]),
-            "success": rec.success,
-            "faithful": rec.faithful,
+            "runs": len(recs),
+            "valid": sum(r.success for r in recs),
+            "faithful": sum(bool(r.faithful) for r in recs),
             "drift_mm": 1e3 * m.get("drift_pos", float("nan")),
             "drift_deg": float(np.degrees(m.get("drift_theta", float("nan")))),
-            "wall_s": rec.wall_time,
+            "median_wall_s": statistics.median(walls),
+            "min_wall_s": min(walls),
+            "max_wall_s": max(walls),
             "iterations": rec.iterations,
         }
 
-    euler_first = None
+    rows, first_n = [], None
     for n in FIDELITY_KNOTS:
-        rec = solve("seed", solver="ipopt", transcription="euler", friction="seed", knots=n, time_limit=300)
-        rows.append(row(rec, "euler"))
+        rec = one("euler", n)
+        rows.append(row([rec], "euler"))
         print(rows[-1], flush=True)
         if rec.success and rec.faithful:
-            euler_first = rows[-1]
+            first_n = n
             break
-    rec = solve("seed", solver="ipopt", transcription="collocation", friction="seed", knots=10, time_limit=300)
-    rows.append(row(rec, "collocation (from N = 10)"))
-    print(rows[-1], flush=True)
-    colloc = rows[-1]
     lines = [
         "\n## Time to a faithful plan on the seed task\n",
         f"Ipopt, seed friction. Faithful: the force replay ends within {1e3 * FIDELITY_POS:g} mm and "
-        f"{np.degrees(FIDELITY_THETA):g} deg of the plan. Euler runs at N = {', '.join(map(str, FIDELITY_KNOTS))} "
-        "until one is faithful; collocation starts at N = 10 (Euler start, then mesh refinement; "
-        "`knots` is its final mesh).\n",
-        *_table(rows),
+        f"{np.degrees(FIDELITY_THETA):g} deg of the plan. Euler runs once at N = "
+        f"{', '.join(map(str, FIDELITY_KNOTS))} until one is faithful. Then that Euler N and collocation "
+        f"from N = 10 (Euler start, then mesh refinement; `knots` is its final mesh) run {repeats} times each, "
+        "in turn; drift and iterations are those of the last run.\n",
     ]
-    if euler_first is not None and colloc["faithful"]:
+    if first_n is None:
+        return [*lines, *_table(rows), "\nNo Euler mesh tried gives a faithful plan."]
+    euler, colloc = [], []
+    for _ in range(repeats):
+        euler.append(one("euler", first_n))
+        colloc.append(one("collocation", 10))
+    pair = [row(euler, f"euler, N = {first_n}"), row(colloc, "collocation (from N = 10)")]
+    print(pair, flush=True)
+    lines += ["Sweep:\n", *_table(rows), f"\nEuler at N = {first_n} against collocation, in turn:\n", *_table(pair)]
+    if pair[0]["faithful"] == repeats and pair[1]["faithful"] == repeats:
         lines.append(
-            f"\nFirst faithful Euler plan: N = {euler_first['knots']}, {euler_first['wall_s']:.1f} s. Collocation: "
-            f"{colloc['wall_s']:.1f} s, ratio collocation / Euler = {colloc['wall_s'] / euler_first['wall_s']:.2f}."
+            f"\nMedian wall time to a faithful plan: Euler (N = {first_n}) {pair[0]['median_wall_s']:.1f} s, "
+            f"collocation {pair[1]['median_wall_s']:.1f} s; ratio collocation / Euler = "
+            f"{pair[1]['median_wall_s'] / pair[0]['median_wall_s']:.2f}."
         )
+    else:
+        lines.append("\nNot every run of the pair is faithful: no ratio.")
     return lines
 
 
