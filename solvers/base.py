@@ -73,8 +73,9 @@ def _any_options(options: Mapping[str, Any]) -> None:
 
 
 # options every adapter accepts: ``max_cpu_time`` (CPU seconds of the solving process, set by
-# schedules; a study's limits count CPU time, so a verdict does not depend on the machine's load) and ``warm_start_duals``
-COMMON_OPTIONS = frozenset({"max_cpu_time", "warm_start_duals"})
+# schedules; a study's limits count CPU time, so a verdict does not depend on the machine's load),
+# ``max_iter`` (the backend's own iteration limit; SNOPT's major iterations) and ``warm_start_duals``
+COMMON_OPTIONS = frozenset({"max_cpu_time", "max_iter", "warm_start_duals"})
 
 
 @dataclass(frozen=True)

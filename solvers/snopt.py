@@ -10,7 +10,7 @@ Variable bounds are one bounding-box constraint. Options (SNOPT's names, with de
 ``major_feasibility``          1e-8      "Major feasibility tolerance"
 ``major_optimality``           1e-6      "Major optimality tolerance"
 ``minor_feasibility``          1e-8      "Minor feasibility tolerance"
-``major_iterations``           3000      "Major iterations limit"
+``major_iterations``           3000      "Major iterations limit" (also set by ``max_iter``)
 ``iterations``                 200000    "Iterations limit" (minor, total)
 ``max_cpu_time``              600 s     "Time limit" (see below)
 =============================  ========  =====================================
@@ -119,6 +119,8 @@ def solve(
     from pydrake.solvers import MathematicalProgram, SnoptSolver
 
     opts = DEFAULTS | {k: v for k, v in dict(options or {}).items() if k != "warm_start_duals"}
+    if "max_iter" in opts:  # the common iteration limit is SNOPT's major iterations limit
+        opts["major_iterations"] = int(opts.pop("max_iter"))
     t0 = time.perf_counter()
     F = nlp.functions
     n, m = nlp.nx, nlp.ng

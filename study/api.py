@@ -82,7 +82,8 @@ def solve(
     ``x0`` (one value per MPCC variable) replaces the problem's own start point.
     ``refinement`` (collocation only; default on there, ``Refinement()``) bisects the mesh
     intervals whose force replay drifts and re-solves from the interpolated plan
-    (:mod:`study.refine`) until the plan is faithful; ``False`` solves on the given mesh only.
+    (:mod:`study.refine`) until the plan is faithful (a finer plan that is not valid ends it);
+    the most faithful valid plan it met is returned. ``False`` solves on the given mesh only.
     """
     t0, cpu0 = time.perf_counter(), time.process_time()
     sch = schedule_from(schedule)
@@ -172,6 +173,7 @@ def solve(
     rounds = 0
     warm = from_sigma(REFINE_SIGMA0)
     if ref is not None:
+        best = (mpcc, res, metrics)  # the most faithful valid plan so far is the one returned
         while metrics["success"] and not _within(metrics, ref) and rounds < ref.max_rounds:
             left = remaining()
             if left is not None and left <= 0:
@@ -187,7 +189,10 @@ def solve(
             rounds += 1
             if not metrics_f["success"]:
                 break
-            mpcc, res, metrics = finer, res_f, metrics_f
+            mpcc, res, metrics = finer, res_f, metrics_f  # refinement goes on from the finer plan
+            if _misfit(metrics, ref) < _misfit(best[2], ref):
+                best = (mpcc, res, metrics)
+        mpcc, res, metrics = best
         metrics["refinement_rounds"] = rounds
         metrics["knots_final"] = mpcc.meta["knots"]
     metrics["start"] = start_used  # "euler", "guess" or "given": the start of the first solve that counted
@@ -223,6 +228,11 @@ REFINE_SIGMA0 = 1e-5  # sigma0 of the re-solves: they start from a complementary
 
 def _within(metrics: dict[str, Any], ref: Refinement) -> bool:
     return metrics.get("drift_pos", np.inf) <= ref.tol_pos and metrics.get("drift_theta", np.inf) <= ref.tol_theta
+
+
+def _misfit(metrics: dict[str, Any], ref: Refinement) -> float:
+    """The replay drift in units of the refinement's tolerances: max(drift_pos / tol_pos, drift_theta / tol_theta)."""
+    return max(metrics.get("drift_pos", np.inf) / ref.tol_pos, metrics.get("drift_theta", np.inf) / ref.tol_theta)
 
 
 def refinement_from(spec: Refinement | Mapping[str, Any] | bool | None, mpcc: MPCC) -> Refinement | None:

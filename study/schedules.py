@@ -36,6 +36,7 @@ from solvers import get as get_backend
 from study.relaxation import SCHEMES, Branches, relax
 
 RULES = ("geometric", "superlinear")
+POLISH_MAX_ITER = 1000  # iterations of one polish (docs/relaxation.md)
 
 
 @dataclass(frozen=True)
@@ -52,6 +53,7 @@ class Schedule:
     max_recoveries: int = 3
     polish: bool = True
     polish_each_stage: bool = False  # try the polish after every usable stage; stop once it is accepted
+    polish_max_iter: int = POLISH_MAX_ITER  # the backend's iteration limit (``max_iter``) in a polish
     feas_tol: float = 1e-6
     name: str = ""
 
@@ -69,6 +71,8 @@ class Schedule:
             raise ValueError(f"schedule.kappa: must be in (0, 1), got {self.kappa!r}")
         if self.sigma_min > self.sigma0:
             raise ValueError("schedule.sigma_min: must not exceed sigma0")
+        if int(self.polish_max_iter) < 1:
+            raise ValueError(f"schedule.polish_max_iter: must be >= 1, got {self.polish_max_iter!r}")
         if int(self.max_stages) < 1 or int(self.max_recoveries) < 0:
             raise ValueError("schedule.max_stages must be >= 1 and schedule.max_recoveries >= 0")
         if not self.name:
@@ -238,6 +242,7 @@ def run(
                     out,
                     options if left is None else dict(options or {}) | {"max_cpu_time": left},
                     accept,
+                    sch.polish_max_iter,
                 )
                 if out.polished:
                     return out
@@ -253,7 +258,12 @@ def run(
         left = None if time_limit is None else remaining()
         if left is None or left > 0:  # the polish gets what is left of the time limit, no more
             _polish(
-                mpcc, backend, out, options if left is None else dict(options or {}) | {"max_cpu_time": left}, accept
+                mpcc,
+                backend,
+                out,
+                options if left is None else dict(options or {}) | {"max_cpu_time": left},
+                accept,
+                sch.polish_max_iter,
             )
     return out
 
@@ -265,20 +275,24 @@ def polish_from(
     options: Mapping[str, Any] | None = None,
     accept: Callable[[np.ndarray], bool] | None = None,
     time_limit: float | None = None,
+    max_iter: int = POLISH_MAX_ITER,
 ) -> ScheduleRun:
     """Only the polish step, from ``x0``: the branch of each pair that ``x0`` identifies is
-    imposed and the ordinary NLP solved. For a start that is already (nearly) complementary,
-    such as a plan interpolated onto a finer mesh."""
+    imposed and the ordinary NLP solved, with at most ``max_iter`` backend iterations. For a
+    start that is already (nearly) complementary, such as a plan interpolated onto a finer mesh."""
     x0 = np.asarray(x0, float).ravel()
     out = ScheduleRun(x=x0, status="error", raw_status="not run", objective=float("nan"))
     opts = dict(options or {}) | ({} if time_limit is None else {"max_cpu_time": max(time_limit, 1e-3)})
-    _polish(mpcc, get_backend(solver), out, opts, accept)
+    _polish(mpcc, get_backend(solver), out, opts, accept, max_iter)
     if out.polished:
         out.status = out.stages[-1].status
     return out
 
 
-def _polish(mpcc: MPCC, backend, out: ScheduleRun, options, accept) -> None:
+def _polish(mpcc: MPCC, backend, out: ScheduleRun, options, accept, max_iter: int = POLISH_MAX_ITER) -> None:
+    """Solve the branch NLP that ``out.x`` identifies (at most ``max_iter`` iterations); keep
+    its point in ``out`` if the backend converged and ``accept`` agrees."""
+    options = dict(options or {}) | {"max_iter": int(max_iter)}
     g, h = mpcc.pair_values(out.x)
     branches = mpcc.cache.get("branch") or mpcc.cache.setdefault("branch", Branches(mpcc))
     nlp = branches.nlp(g <= h)

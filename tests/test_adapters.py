@@ -38,6 +38,16 @@ def test_returned_multipliers_satisfy_an_independent_kkt_check(name, hs71, indep
 
 
 @pytest.mark.parametrize("name", solvers.available())
+def test_each_backend_stops_at_the_common_iteration_limit(name, hs71):
+    # HS71 from its standard start takes every method here more than 2 iterations; with the
+    # common ``max_iter`` (a schedule's polish uses it) the backend stops short and says so
+    nlp = hs71
+    short = solvers.get(name).solve(nlp, nlp.x0, nlp.p_value, options={"max_cpu_time": 60.0, "max_iter": 2})
+    assert short.status == "max_iter", short.raw_status
+    assert np.abs(short.x - HS71_X).max() > 1e-3
+
+
+@pytest.mark.parametrize("name", solvers.available())
 def test_each_backend_solves_bard1_whose_start_is_not_the_solution(name):
     """bard1 (MacMPEC, f* = 17 at x = 1, y = 0, l = (3.5, 0, 0)): validated from the returned point."""
     mpcc = PROBLEMS["bard1"]()
