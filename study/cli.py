@@ -4,7 +4,7 @@
                              [--knots N] [--friction seed|complementarity] [--time-limit S] [--no-refine]
                              [--out DIR] [--no-figure]
     pushstudy scenarios                 list shipped scenarios
-    pushstudy study CONFIG.toml [--out DIR] [--workers N] [--dask ADDRESS|local]
+    pushstudy study CONFIG.toml [--out DIR] [--workers N] [--dask ADDRESS|local] [--shard K/M]
                                 [--rerun-failed] [--rerun-timeouts] [--quiet] [--no-report]
     pushstudy report RESULTS_DIR        tables, figures and REPORT.md from a study's records
     pushstudy execute PLAN_DIR [--trials K] [--seed S] [--pose DX DY DTHETA] [--friction-spread F]
@@ -70,6 +70,9 @@ def _parser() -> argparse.ArgumentParser:
     st.add_argument("--rerun-failed", action="store_true", help="redo runs that ended without a valid point")
     st.add_argument("--rerun-timeouts", action="store_true", help="redo runs that timed out")
     st.add_argument("--quiet", action="store_true", help="no progress bar")
+    st.add_argument(
+        "--shard", default=None, metavar="K/M", help="run only slice K of M (cells in run-key order, K = 0..M-1)"
+    )
     st.add_argument("--no-report", action="store_true", help="only run; do not write tables and report")
     rp = sub.add_parser("report", help="write tables, figures and REPORT.md for a results folder")
     rp.add_argument("results", type=Path)
@@ -211,6 +214,12 @@ def _cmd_study(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers: must be >= 1, got {args.workers}")
+    shard = None
+    if args.shard is not None:
+        k, _, m = args.shard.partition("/")
+        if not (k.isdigit() and m.isdigit() and int(k) < int(m)):
+            raise UsageError(f"--shard: give K/M with integers 0 <= K < M, such as 0/20; got {args.shard!r}")
+        shard = (int(k), int(m))
     from study.outputs import check_output_folder
     from study.runner import DaskUnreachable, run_study
 
@@ -228,6 +237,7 @@ def _cmd_study(args: argparse.Namespace) -> int:
             rerun_failed=args.rerun_failed,
             rerun_timeouts=args.rerun_timeouts,
             quiet=args.quiet,
+            shard=shard,
         )
     except DaskUnreachable as exc:
         raise UsageError(str(exc)) from None

@@ -364,9 +364,16 @@ def run_study(
     rerun_failed: bool = False,
     rerun_timeouts: bool = False,
     quiet: bool = False,
+    shard: tuple[int, int] | None = None,
 ) -> dict[str, Any]:
-    """Run what is not done yet; returns counts. The tables and report are built by ``study.report``."""
+    """Run what is not done yet; returns counts. The tables and report are built by ``study.report``.
+
+    ``shard = (k, m)`` keeps the cells whose position in run-key order is k modulo m: a slice
+    of a large study that does not depend on the grid's order, and m shards cover it once."""
     specs = expand(cfg)
+    if shard is not None:
+        k, m = shard
+        specs = [s for i, s in enumerate(sorted(specs, key=lambda s: s.key)) if i % m == k]
     workers = workers or os.cpu_count() or 1
     client = cluster = None
     if dask:  # reach the cluster before anything is written

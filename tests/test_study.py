@@ -57,7 +57,7 @@ def test_bad_configs_name_the_key(raw, where):
 
 
 def test_shipped_configs_load_and_expand():
-    for name in ("default", "smoke", "scaling"):
+    for name in ("default", "smoke", "scaling", "full"):
         cfg = load_config(name)
         specs = expand(cfg, version="test")
         assert specs and len({s.key for s in specs}) == len(specs)
@@ -77,6 +77,28 @@ def test_keys_do_not_depend_on_grid_order_and_random_goals_are_seeded():
     assert len(g1) == 4 and [s.key for s in g1] == [s.key for s in g2]
     goals = [tuple(s.scenario_data["goal"]) for s in g1[1:]]
     assert len(set(goals)) == 3 and all(0.05 <= g[0] <= 0.15 for g in goals)
+
+
+def test_shards_split_a_study_into_disjoint_slices_that_cover_it(tmp_path, monkeypatch):
+    cfg = parse_config(tiny(scenarios=["seed", "translate"], solvers=["ipopt", "slsqp"], knots=[4, 5]))
+    every = {s.key for s in expand(cfg)}
+    ran: list[set[str]] = []
+    monkeypatch.setattr(runner, "_run_local", lambda payload, *a: ran.append({p["key"] for p in payload}))
+    for k in range(3):
+        runner.run_study(cfg, tmp_path / f"s{k}", quiet=True, shard=(k, 3))
+        listed = json.loads((tmp_path / f"s{k}" / "study.json").read_text())["keys"]
+        assert set(listed) == ran[-1]  # the report covers the slice that ran
+    assert len(every) == 8 and set().union(*ran) == every
+    assert sum(len(r) for r in ran) == len(every) and all(ran)
+
+
+@pytest.mark.parametrize("bad", ["3/3", "1", "a/b", "-1/2", "1/0"])
+def test_cli_bad_shard_exits_2_and_writes_nothing(tmp_path, bad):
+    from study.cli import main
+
+    out = tmp_path / "out"
+    assert main(["study", "smoke", "--out", str(out), "--quiet", f"--shard={bad}"]) == 2
+    assert not out.exists()
 
 
 def test_cli_bad_config_exits_2_and_writes_nothing(tmp_path):
