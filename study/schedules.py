@@ -171,6 +171,10 @@ def run(
     def remaining() -> float:  # CPU s left of time_limit
         return time_limit - (time.process_time() - t_start)
 
+    def polish(left: float | None) -> None:  # the polish, with ``left`` CPU s (None: no limit)
+        opts = options if left is None else dict(options or {}) | {"max_cpu_time": left}
+        _polish(mpcc, backend, out, opts, accept, sch.polish_max_iter)
+
     sch = schedule_from(schedule)
     backend = get_backend(solver)
     key = ("relaxed", sch.scheme)
@@ -236,14 +240,7 @@ def run(
                 left = None if time_limit is None else remaining()
                 if left is not None and left <= 0:  # no time for the polish or another stage
                     break
-                _polish(
-                    mpcc,
-                    backend,
-                    out,
-                    options if left is None else dict(options or {}) | {"max_cpu_time": left},
-                    accept,
-                    sch.polish_max_iter,
-                )
+                polish(left)
                 if out.polished:
                     return out
             sigma = sch.next_sigma(sigma, kappa)
@@ -257,14 +254,7 @@ def run(
     if sch.polish and last_good is not None and mpcc.npairs:
         left = None if time_limit is None else remaining()
         if left is None or left > 0:  # the polish gets what is left of the time limit, no more
-            _polish(
-                mpcc,
-                backend,
-                out,
-                options if left is None else dict(options or {}) | {"max_cpu_time": left},
-                accept,
-                sch.polish_max_iter,
-            )
+            polish(left)
     return out
 
 
