@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -16,6 +16,8 @@ from problems.pushing.model import SliderModel
 from study.refine import Refinement, euler_start, interval_defects, refined_mesh, refined_problem
 from study.schedules import Schedule, ScheduleRun, polish_from, run, schedule_from
 from study.validate import validate
+
+Start = np.ndarray | Callable[[], np.ndarray | None] | None  # a try's start point, or how to compute it
 
 
 @dataclass
@@ -107,34 +109,42 @@ def solve(
         mpcc = build_pushing(scenario, transcription=transcription, friction=friction, knots=knots)
         config |= {"transcription": transcription, "friction": friction, "knots": mpcc.meta["knots"]}
     t_build = time.perf_counter() - t0  # s building the MPCC; the solves report their own set-up
-    # (start name, schedule, start point, share of the time left) of each try, the later ones fallbacks
-    starts: list[tuple[str, Schedule, np.ndarray | None, float]] = [
-        ("given" if x0 is not None else "guess", sch, x0, 1.0)
-    ]
+    # (start name, schedule, start point, share of the time left) of each try, the later ones
+    # fallbacks; a start point may be a function that computes it (None: the try is skipped)
+    starts: list[tuple[str, Schedule, Start, float]] = [("given" if x0 is not None else "guess", sch, x0, 1.0)]
     if not isinstance(problem, MPCC) and transcription == "collocation" and x0 is None:
-        # start from the Euler plan of the same task, solved by the same backend (study.refine);
-        # the default guess under the full schedule is the fallback, with the time left
-        # the seed's Euler (contact at the start of each step): measured the better start
+        # start from an Euler plan of the same task, solved by the same backend (study.refine),
+        # first under the studied schedule, then under the elastic one; such a try ends when its
+        # first stage fails (a recovery never rescued one). The default guess under the full
+        # schedule is the last fallback, with the time left. The seed's Euler (contact at the
+        # start of each step) is the better start (docs/decisions.md).
         coarse = build_pushing(scenario, transcription="euler", friction=friction, knots=knots, euler_contact="start")
-        first = run(coarse, solver, sch, options=options, time_limit=remaining())
-        runs.append((-1, first))
-        if validate(coarse, first.x, with_fidelity=False)["success"]:
-            from_euler = initial_guess(
-                mpcc, SliderModel(mpcc.meta["scenario"]), overrides=euler_start(coarse.unpack(first.x))
-            )
-            starts = [
-                ("euler", from_sigma(EULER_START_SIGMA0), from_euler, EULER_START_SHARE),
-                ("guess", sch, None, 1.0),
-            ]
+
+        def euler_plan(schedule: Schedule) -> Callable[[], np.ndarray | None]:
+            def start() -> np.ndarray | None:
+                plan = run(coarse, solver, schedule, options=options, time_limit=remaining())
+                runs.append((-1, plan))
+                if not validate(coarse, plan.x, with_fidelity=False)["success"]:
+                    return None
+                return initial_guess(
+                    mpcc, SliderModel(mpcc.meta["scenario"]), overrides=euler_start(coarse.unpack(plan.x))
+                )
+
+            return start
+
+        near = replace(from_sigma(EULER_START_SIGMA0), max_recoveries=0)
+        starts = [("euler", near, euler_plan(sch), EULER_START_SHARE)]
+        if sch.scheme != EULER_ELASTIC.scheme:
+            starts.append(("euler-elastic", near, euler_plan(EULER_ELASTIC), EULER_START_SHARE))
+        starts.append(("guess", sch, None, 1.0))
+        config["euler_start"] = {"elastic_schedule": EULER_ELASTIC.to_dict(), "sigma0": EULER_START_SIGMA0}
     ref = refinement_from(refinement, mpcc) if with_fidelity else None  # refinement is judged by the replay
     if ref is not None:
         config["refinement"] = ref.to_dict()
 
-    def attempt(
-        problem: MPCC, tries: list[tuple[str, Schedule, np.ndarray | None, float]], round_: int, from_plan: bool = False
-    ):
-        """Solve under the first of ``tries`` (name, schedule, start point or None for
-        ``problem.x0``, share of the time left) whose point is valid; the later ones are
+    def attempt(problem: MPCC, tries: list[tuple[str, Schedule, Start, float]], round_: int, from_plan: bool = False):
+        """Solve under the first of ``tries`` (name, schedule, start point, None for
+        ``problem.x0`` or a function giving it, share of the time left) whose point is valid; the later ones are
         fallbacks; ``metrics["start"]`` names the one that gave the point. Every solve tried
         is recorded in ``runs`` under ``round_`` (its stages, iterations and time count).
         ``from_plan``: ``problem.x0`` is a valid plan interpolated onto a finer mesh, so first
@@ -151,6 +161,10 @@ def solve(
             if res.polished:
                 return res, validate(problem, res.x, with_fidelity=with_fidelity) | {"start": "plan"}
         for name, schedule, start, share in tries:
+            if callable(start):
+                start = start()
+                if start is None:  # no such start (its Euler plan is not valid)
+                    continue
             left = remaining()
             res = run(
                 problem,
@@ -195,7 +209,8 @@ def solve(
         mpcc, res, metrics = best
         metrics["refinement_rounds"] = rounds
         metrics["knots_final"] = mpcc.meta["knots"]
-    metrics["start"] = start_used  # "euler", "guess" or "given": the start of the first solve that counted
+    # "euler", "euler-elastic", "guess" or "given": the start of the first solve that counted
+    metrics["start"] = start_used
     wall = time.perf_counter() - t0
     return RunRecord(
         problem=mpcc.name,
@@ -221,6 +236,7 @@ def solve(
     )
 
 
+EULER_ELASTIC = Schedule(scheme="elastic-inf")  # the second Euler plan that may start collocation
 EULER_START_SIGMA0 = 1e-4  # sigma0 of a collocation solve that starts from the Euler plan
 EULER_START_SHARE = 0.5  # of the time left that the Euler start may take before the default guess is tried
 REFINE_SIGMA0 = 1e-5  # sigma0 of the re-solves: they start from a complementary plan

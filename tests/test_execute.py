@@ -43,6 +43,78 @@ def test_a_pushed_off_slider_slides_the_coulomb_distance():
     assert abs(x[1]) < 1e-6
 
 
+def _settled(sc, pusher_at):
+    """Simulator, plant context, slider, diagram context and z of the slider, the pusher
+    held at ``pusher_at`` by a fixed desired state."""
+    from pydrake.math import RigidTransform
+    from pydrake.systems.analysis import Simulator
+
+    from study.execute import build
+
+    diagram, plant, slider, (jx, jy), z0 = build(sc)
+    sim = Simulator(diagram)
+    ctx = sim.get_mutable_context()
+    pctx = plant.GetMyMutableContextFromRoot(ctx)
+    plant.SetFreeBodyPose(pctx, slider, RigidTransform([0.0, 0.0, z0]))
+    jx.set_translation(pctx, pusher_at[0])
+    jy.set_translation(pctx, pusher_at[1])
+    diagram.get_input_port(0).FixValue(ctx, np.array([*pusher_at, 0.0, 0.0]))
+    return sim, plant, pctx, slider, ctx
+
+
+def test_a_spinning_tripod_decelerates_at_mu_m_g_r_over_i():
+    # Oracle: three equal supports at radius r, spinning in place: the friction torque is
+    # mu m g r, so omega falls linearly at mu m g r / I until the slider stops.
+    from pydrake.multibody.math import SpatialVelocity
+
+    from problems import load_scenario
+
+    r = 0.02
+    tripod = [(r * np.cos(a), r * np.sin(a)) for a in np.radians([90.0, 210.0, 330.0])]
+    sc = load_scenario("triangle").with_(support_points=tripod)
+    sim, plant, pctx, slider, _ = _settled(sc, (-0.3, 0.0))
+    omega0 = 10.0
+    plant.SetFreeBodySpatialVelocity(pctx, slider, SpatialVelocity([0.0, 0.0, omega0], np.zeros(3)))
+    t = 0.1
+    sim.AdvanceTo(t)
+    omega = plant.EvalBodySpatialVelocityInWorld(pctx, slider).rotational()[2]
+    alpha = sc.mu_table * sc.mass * 9.81 * r / sc.inertia  # 49 rad/s^2: stops after 0.2 s
+    assert (omega0 - omega) / t == pytest.approx(alpha, rel=0.05)
+    p = plant.EvalBodyPoseInWorld(pctx, slider).translation()
+    assert np.hypot(p[0], p[1]) < 1e-4  # it spins in place
+
+
+def test_a_straight_push_through_the_centre_of_mass_does_not_turn_the_slider():
+    # Oracle: symmetry. A symmetric slider pushed along its axis of symmetry through the
+    # centre of mass goes straight: theta stays within 0.5 degrees, y within 0.1 mm.
+    from pydrake.math import RollPitchYaw
+    from pydrake.trajectories import PiecewisePolynomial
+
+    from problems import load_scenario
+    from study.execute import PUSHER_RADIUS, build
+
+    sc = load_scenario("seed")  # 10 cm square, supports symmetric about both axes
+    x0 = -0.05 - PUSHER_RADIUS - 2e-3  # 2 mm behind the face x = -5 cm
+    times = [0.0, 0.2, 1.2]
+    path = PiecewisePolynomial.CubicHermite(
+        times, np.array([[x0, x0 + 0.01, x0 + 0.11], [0.0, 0.0, 0.0]]), np.array([[0.0, 0.1, 0.1], [0.0, 0.0, 0.0]])
+    )
+    from pydrake.math import RigidTransform
+    from pydrake.systems.analysis import Simulator
+
+    diagram, plant, slider, (jx, _), z0 = build(sc, path)
+    sim = Simulator(diagram)
+    ctx = sim.get_mutable_context()
+    pctx = plant.GetMyMutableContextFromRoot(ctx)
+    plant.SetFreeBodyPose(pctx, slider, RigidTransform([0.0, 0.0, z0]))
+    jx.set_translation(pctx, x0)
+    sim.AdvanceTo(times[-1])
+    pose = plant.EvalBodyPoseInWorld(pctx, slider)
+    assert pose.translation()[0] > 0.09  # it was pushed about 10 cm
+    assert abs(pose.translation()[1]) < 1e-4
+    assert abs(np.degrees(RollPitchYaw(pose.rotation()).yaw_angle())) < 0.5
+
+
 @pytest.fixture(scope="module")
 def rotate_plan(tmp_path_factory):
     """The rotate task solved by collocation (complementarity friction) into a plan folder."""

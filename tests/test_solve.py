@@ -140,3 +140,38 @@ def test_seed_friction_rows_have_full_rank_while_sliding():
         k = D + 8 * j + 2 * i
         disk[i, k : k + 2] = 2 * x[k : k + 2]
     assert np.linalg.matrix_rank(np.vstack([J, disk])) == 12  # they would add no rank: dependent
+
+
+def test_collocation_falls_back_from_the_euler_plan_to_the_elastic_one_then_the_guess():
+    """A backend that solves Euler NLPs (Ipopt) and fails every collocation NLP: collocation
+    tries its start from the scholtes Euler plan (one stage: no recovery), then from the
+    elastic-mode Euler plan (one stage), then the default guess under the full schedule."""
+    import solvers
+    from solvers.base import BackendInfo, failed
+
+    ipopt = solvers.get("ipopt")
+
+    def euler_only(nlp, x0, p, **kw):
+        if "/collocation/" in nlp.name:
+            return failed("collocation refused", np.full_like(np.asarray(x0, float), np.nan))
+        return ipopt.solve(nlp, x0, p, **kw)
+
+    solvers.REGISTRY["euler-only"] = BackendInfo("euler-only", euler_only, "test", True)
+    try:
+        rec = solve("seed", solver="euler-only", transcription="collocation", friction="seed", time_limit=60)
+    finally:
+        del solvers.REGISTRY["euler-only"]
+    # in time order: an Euler plan (round -1, ending in its accepted polish), its collocation
+    # try (round 0: one stage at sigma0 = 1e-4, no recovery), the elastic Euler plan, its try,
+    # then the guess under the full schedule (sigma0 = 1e-2 and three recoveries)
+    seq = [(s["round"], s["kind"], s["sigma"], s["accepted"]) for s in rec.stages]
+    first_try = seq.index((0, "relax", 1e-4, False))
+    assert {r for r, *_ in seq[:first_try]} == {-1} and seq[first_try - 1][1:] == ("polish", 0.0, True)
+    second_try = seq.index((0, "relax", 1e-4, False), first_try + 1)
+    assert {r for r, *_ in seq[first_try + 1 : second_try]} == {-1}
+    assert seq[second_try - 1][1:] == ("polish", 0.0, True)
+    assert seq[second_try + 1 :] == [(0, "relax", 1e-2, False)] + [
+        (0, "recovery", pytest.approx(v), False) for v in (1e-1, 1.0, 10.0)
+    ]
+    assert rec.config["euler_start"]["elastic_schedule"]["scheme"] == "elastic-inf"
+    assert not rec.success and rec.metrics["start"] == "guess"
