@@ -7,9 +7,9 @@
     pushstudy study CONFIG.toml [--out DIR] [--workers N] [--dask ADDRESS|local] [--shard K/M]
                                 [--rerun-failed] [--rerun-timeouts] [--quiet] [--no-report]
     pushstudy report RESULTS_DIR        tables, figures and REPORT.md from a study's records
-    pushstudy execute PLAN_DIR [--trials K] [--seed S] [--pose DX DY DTHETA] [--friction-spread F]
-                               [--mass-spread F] [--com-offset M] [--tol-pos M] [--tol-theta RAD]
-                                        run a solve's plan open loop in Drake's simulator
+    pushstudy execute PLAN_DIR [--controller open-loop] [--perturb KEY=VALUE ...] [--trials K]
+                               [--seed S] [--out DIR] [--tol-pos M] [--tol-theta RAD]
+                                        run a solve's plan in Drake's simulator
 
 Exit status: 0 the solve validated as success (execute: every trial succeeded), 1 it ran but
 did not, 2 bad input.
@@ -76,14 +76,20 @@ def _parser() -> argparse.ArgumentParser:
     st.add_argument("--no-report", action="store_true", help="only run; do not write tables and report")
     rp = sub.add_parser("report", help="write tables, figures and REPORT.md for a results folder")
     rp.add_argument("results", type=Path)
-    ex = sub.add_parser("execute", help="run a plan (a `pushstudy solve` folder) open loop in Drake's simulator")
+    ex = sub.add_parser("execute", help="run a plan (a `pushstudy solve` folder) in Drake's simulator")
     ex.add_argument("plan", type=Path, help="folder written by `pushstudy solve` (result.json, trajectory.csv)")
+    ex.add_argument("--controller", default="open-loop", help="open-loop (replay the planned pusher motion)")
+    ex.add_argument(
+        "--perturb",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="drawn uniformly per trial: start=DX,DY,DTHETA (m, m, rad), friction=LO,HI, mass=LO,HI (scales), "
+        "com=M (centre-of-mass offset, m); repeatable",
+    )
     ex.add_argument("--trials", type=int, default=1, help="executions, each in a perturbed world (default 1)")
     ex.add_argument("--seed", type=int, default=0, help="seed of the perturbations (default 0)")
-    ex.add_argument("--pose", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("DX", "DY", "DTHETA"))
-    ex.add_argument("--friction-spread", type=float, default=0.0, help="friction scale in [1-F, 1+F]")
-    ex.add_argument("--mass-spread", type=float, default=0.0, help="mass scale in [1-F, 1+F]")
-    ex.add_argument("--com-offset", type=float, default=0.0, help="centre-of-mass offset up to M metres")
+    ex.add_argument("--out", type=Path, default=None, help="folder for execution.json/.csv/.png (default PLAN_DIR)")
     ex.add_argument("--tol-pos", type=float, default=5e-3, help="m, final position tolerance (default 5 mm)")
     ex.add_argument("--tol-theta", type=float, default=None, help="rad, final angle tolerance (default 3 deg)")
     return ap
@@ -114,43 +120,107 @@ def _cmd_execute(args: argparse.Namespace) -> int:
         raise UsageError(f"PLAN_DIR: {plan} is not a readable plan ({type(exc).__name__}: {exc})") from None
     if not all(np.all(np.isfinite(v)) for v in rows.values()):
         raise UsageError(f"PLAN_DIR: {plan}/trajectory.csv has empty or non-finite pusher or slider entries")
+    if doc.get("success") is not True:
+        raise UsageError(
+            f"PLAN_DIR: the plan in {plan} did not validate (result.json success is not true); execute a valid plan"
+        )
     try:
         execution = Execution(
-            tol_pos=args.tol_pos, tol_theta=Execution().tol_theta if args.tol_theta is None else args.tol_theta
+            controller=args.controller,
+            tol_pos=args.tol_pos,
+            tol_theta=Execution().tol_theta if args.tol_theta is None else args.tol_theta,
         )
-        perturbation = Perturbation(
-            pose=tuple(args.pose),
-            friction_spread=args.friction_spread,
-            mass_spread=args.mass_spread,
-            com_offset=args.com_offset,
-        )
-        outcomes = trials(scenario, rows, perturbation, args.trials, args.seed, execution)
+        perturbation = Perturbation.from_pairs(args.perturb)
     except ValueError as exc:
-        text = str(exc)
-        for model, flag in (("perturbation.", "--"), ("execution.", "--"), ("trials:", "--trials:")):
-            text = text.replace(model, flag)
-        raise UsageError(
-            text.replace("_spread", "-spread").replace("com_offset", "com-offset").replace("tol_", "tol-")
-        ) from None
+        text = str(exc).replace("execution.", "--").replace("tol_", "tol-")
+        raise UsageError(text.replace("perturbation.", "--perturb ").replace("perturbation:", "--perturb:")) from None
+    if args.trials < 1:
+        raise UsageError(f"--trials: a count >= 1, got {args.trials}")
+    out = plan if args.out is None else args.out
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out: {out} is a file; give a folder")
+    from solvers import MISSING
+
+    if "snopt" in MISSING:  # Drake carries both SNOPT and the simulator
+        raise UsageError(f"execute needs Drake, which is not installed ({MISSING['snopt']}); pip install drake")
+    outcomes = trials(scenario, rows, perturbation, args.trials, args.seed, execution, progress=True)
     ok = sum(o.success for o in outcomes)
+    per_trial = [
+        {k: v for k, v in vars(o).items() if k not in ("trajectory", "settings")} | {"world": o.settings["world"]}
+        for o in outcomes
+    ]
     doc = {
         "plan": str(plan),
         "controller": execution.controller,
         "trials": args.trials,
+        "success_rate": ok / len(outcomes),
         "seed": args.seed,
         "perturbation": asdict(perturbation),
-        "succeeded": ok,
-        "outcomes": [{k: v for k, v in vars(o).items() if k != "trajectory"} for o in outcomes],
+        "tolerance": {"pos_m": execution.tol_pos, "theta_rad": execution.tol_theta},
+        "settings": {k: v for k, v in outcomes[0].settings.items() if k != "world"},
+        "outcomes": per_trial,
     }
-    atomic_write(plan / "execution.json", json.dumps(jsonable(doc), indent=1).encode())
+    table = pd.DataFrame(
+        [
+            {
+                "trial": i,
+                "controller": o.controller,
+                "success": o.success,
+                "error_pos_m": o.error_pos,
+                "error_theta_rad": o.error_theta,
+                "max_penetration_m": o.max_penetration,
+                "max_tracking_error_m": o.max_tracking_error,
+                "effort": o.effort,
+                "x": o.final_pose[0],
+                "y": o.final_pose[1],
+                "theta": o.final_pose[2],
+                "wall_time_s": o.wall_time,
+            }
+            for i, o in enumerate(outcomes)
+        ]
+    )
+    figure = _execution_figure(frame, outcomes, execution.controller)
+    atomic_write(out / "execution.json", json.dumps(jsonable(doc), indent=1).encode())
+    atomic_write(out / "execution.csv", table.to_csv(index=False).encode())
+    atomic_write(out / "execution.png", figure)
     worst = max(outcomes, key=lambda o: o.error_pos)
     print(
-        f"{plan}: {ok}/{len(outcomes)} executions within {1e3 * execution.tol_pos:g} mm / "
+        f"{plan}: {ok}/{len(outcomes)} executions ({execution.controller}) within {1e3 * execution.tol_pos:g} mm / "
         f"{np.degrees(execution.tol_theta):g} deg of the plan; largest final error {1e3 * worst.error_pos:.2f} mm, "
         f"{np.degrees(worst.error_theta):.2f} deg; deepest pusher penetration {1e3 * max(o.max_penetration for o in outcomes):.3f} mm"
     )
-    print(f"wrote {plan}/execution.json")
+    print(f"wrote {out}/execution.json, execution.csv, execution.png")
     return 0 if ok == len(outcomes) else 1
+
+
+def _execution_figure(frame, outcomes, controller: str) -> bytes:
+    """PNG: the planned slider path and pose against each trial's executed one, overlaid."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, (ax_xy, ax_th) = plt.subplots(1, 2, figsize=(10, 4.2))
+    t = frame["t"].to_numpy(float)
+    ax_xy.plot(1e3 * frame["x_s"], 1e3 * frame["y_s"], "k-", lw=2, label="plan")
+    ax_th.plot(t, np.degrees(frame["theta_s"]), "k-", lw=2, label="plan")
+    for i, o in enumerate(outcomes):
+        tr = o.trajectory
+        colour = "tab:green" if o.success else "tab:red"
+        label = None if i else f"executed ({controller}; green: success)"
+        ax_xy.plot(1e3 * tr[:, 1], 1e3 * tr[:, 2], "-", color=colour, lw=0.8, alpha=0.7, label=label)
+        ax_th.plot(tr[:, 0], np.degrees(tr[:, 3]), "-", color=colour, lw=0.8, alpha=0.7, label=label)
+    ax_xy.set(xlabel="x (mm)", ylabel="y (mm)", title="slider centre", aspect="equal")
+    ax_th.set(xlabel="t (s)", ylabel="theta (deg)", title="slider angle")
+    ax_xy.legend(fontsize=8)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    return buf.getvalue()
 
 
 def _schedule_arg(text: str):

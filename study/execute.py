@@ -24,6 +24,7 @@ deeper than ``PENETRATION_TOL``.
 
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -73,6 +74,8 @@ class Outcome:
     max_penetration: float  # m, deepest pusher-slider overlap
     max_tracking_error: float  # m, pusher against its commanded position
     wall_time: float  # s
+    controller: str = "open-loop"
+    effort: float = 0.0  # m^2/s^3: integral of |u - u_plan|^2 dt, what feedback added (0 open loop)
     settings: dict[str, Any] = field(default_factory=dict)
     trajectory: np.ndarray | None = field(default=None, repr=False)  # rows t, x, y, theta, x_p, y_p
 
@@ -85,42 +88,81 @@ def _prism(vertices: np.ndarray, height: float) -> np.ndarray:
     return np.vstack([lo, hi]).T
 
 
+def _finite_tuple(value: Any, n: int, field_name: str, what: str) -> tuple[float, ...]:
+    try:
+        out = tuple(float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"perturbation.{field_name}: {what}, got {value!r}") from None
+    if len(out) != n or not all(np.isfinite(out)):
+        raise ValueError(f"perturbation.{field_name}: {what}, got {value!r}")
+    return out
+
+
 @dataclass(frozen=True)
 class Perturbation:
-    """How the world differs from the model in one trial (drawn per trial, seeded):
-    slider start pose offset uniform in +-``pose`` (m, m, rad); table and pusher friction
-    and mass scaled by a factor uniform in [1 - spread, 1 + spread]; the centre of mass
-    moved by up to ``com_offset`` (m) in the body frame, which shifts the support loads."""
+    """How the world differs from the model in one trial, drawn uniformly per trial (seeded):
 
-    pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    friction_spread: float = 0.0
-    mass_spread: float = 0.0
-    com_offset: float = 0.0
+    * ``start`` (m, m, rad): the slider's start pose offset within +-(dx, dy, dtheta);
+    * ``friction`` (lo, hi): a scale on the table's and on the pusher's friction coefficient
+      (drawn independently);
+    * ``mass`` (lo, hi): a scale on mass and inertia (same shape, denser);
+    * ``com`` (m): the centre of mass moved by up to this distance in the body frame, which
+      shifts the support loads.
+
+    ``pushstudy execute --perturb KEY=VALUE`` sets them: ``start=DX,DY,DTHETA``,
+    ``friction=LO,HI``, ``mass=LO,HI``, ``com=M``."""
+
+    start: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    friction: tuple[float, float] = (1.0, 1.0)
+    mass: tuple[float, float] = (1.0, 1.0)
+    com: float = 0.0
 
     def __post_init__(self) -> None:
-        pose = tuple(float(v) for v in self.pose)
-        if len(pose) != 3 or not all(v >= 0 and np.isfinite(v) for v in pose):
-            raise ValueError(f"perturbation.pose: three offsets >= 0 (m, m, rad), got {self.pose!r}")
-        object.__setattr__(self, "pose", pose)
-        for name in ("friction_spread", "mass_spread"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and 0 <= v < 1):
-                raise ValueError(f"perturbation.{name}: a fraction in [0, 1), got {v!r}")
-        if not (isinstance(self.com_offset, (int, float)) and 0 <= self.com_offset < 1):
-            raise ValueError(f"perturbation.com_offset: a distance >= 0 in m, got {self.com_offset!r}")
+        start = _finite_tuple(self.start, 3, "start", "three offsets >= 0 (m, m, rad)")
+        if min(start) < 0:
+            raise ValueError(f"perturbation.start: three offsets >= 0 (m, m, rad), got {self.start!r}")
+        object.__setattr__(self, "start", start)
+        for name in ("friction", "mass"):
+            what = "two scales 0 < LO <= HI"
+            lo, hi = _finite_tuple(getattr(self, name), 2, name, what)
+            if not 0 < lo <= hi:
+                raise ValueError(f"perturbation.{name}: {what}, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, (lo, hi))
+        if not (isinstance(self.com, int | float) and np.isfinite(self.com) and 0 <= self.com < 1):
+            raise ValueError(f"perturbation.com: a distance in [0, 1) m, got {self.com!r}")
 
     def draw(self, rng: np.random.Generator) -> dict[str, Any]:
         """One trial's world: pose offset, scale factors and centre-of-mass offset."""
         angle = rng.uniform(0, 2 * np.pi)
         return {
-            "pose_offset": [float(rng.uniform(-a, a)) if a else 0.0 for a in self.pose],
-            "mu_table_scale": float(rng.uniform(1 - self.friction_spread, 1 + self.friction_spread)),
-            "mu_pusher_scale": float(rng.uniform(1 - self.friction_spread, 1 + self.friction_spread)),
-            "mass_scale": float(rng.uniform(1 - self.mass_spread, 1 + self.mass_spread)),
-            "com_offset": [
-                float(v) for v in rng.uniform(0, self.com_offset) * np.array([np.cos(angle), np.sin(angle)])
-            ],
+            "pose_offset": [float(rng.uniform(-a, a)) if a else 0.0 for a in self.start],
+            "mu_table_scale": float(rng.uniform(*self.friction)),
+            "mu_pusher_scale": float(rng.uniform(*self.friction)),
+            "mass_scale": float(rng.uniform(*self.mass)),
+            "com_offset": [float(v) for v in rng.uniform(0, self.com) * np.array([np.cos(angle), np.sin(angle)])],
         }
+
+    @classmethod
+    def from_pairs(cls, pairs: list[str]) -> Perturbation:
+        """From ``KEY=VALUE`` strings (the command line's ``--perturb``); a key given twice keeps the last."""
+        keys = {"start": 3, "friction": 2, "mass": 2, "com": 1}
+        values: dict[str, Any] = {}
+        for pair in pairs:
+            key, sep, text = pair.partition("=")
+            key = key.strip()
+            if not sep or key not in keys:
+                raise ValueError(
+                    f"perturbation: {pair!r} is not KEY=VALUE with KEY one of {', '.join(keys)} "
+                    "(start=DX,DY,DTHETA, friction=LO,HI, mass=LO,HI, com=M)"
+                )
+            try:
+                numbers = [float(v) for v in text.split(",")]
+            except ValueError:
+                raise ValueError(f"perturbation.{key}: {text!r} is not {keys[key]} comma-separated numbers") from None
+            if len(numbers) != keys[key]:
+                raise ValueError(f"perturbation.{key}: {keys[key]} comma-separated numbers, got {text!r}")
+            values[key] = numbers[0] if key == "com" else tuple(numbers)
+        return cls(**values)
 
 
 NOMINAL = {
@@ -270,6 +312,7 @@ def simulate(
         max_penetration=penetration,
         max_tracking_error=tracking,
         wall_time=time.perf_counter() - t0,
+        controller=ex.controller,
         settings=asdict(ex)
         | {"world": w}
         | {
@@ -292,13 +335,19 @@ def trials(
     count: int,
     seed: int = 0,
     execution: Execution | None = None,
+    progress: bool = False,
 ) -> list[Outcome]:
     """``count`` executions of the plan, each in a world drawn from ``perturbation`` with the
-    generator seeded by ``seed`` (the same seed gives the same worlds)."""
+    generator seeded by ``seed`` (the same seed gives the same worlds); ``progress`` shows a bar on stderr."""
     if not (isinstance(count, int) and count >= 1):
         raise ValueError(f"trials: a count >= 1, got {count!r}")
     rng = np.random.default_rng(seed)
-    return [simulate(scenario, rows, execution, perturbation.draw(rng)) for _ in range(count)]
+    worlds = [perturbation.draw(rng) for _ in range(count)]
+    if progress and count > 1:
+        from tqdm import tqdm
+
+        worlds = tqdm(worlds, desc="trials", unit="trial", file=sys.stderr, disable=None)
+    return [simulate(scenario, rows, execution, world) for world in worlds]
 
 
 __all__ = ["Execution", "Outcome", "Perturbation", "build", "simulate", "trials"]

@@ -132,6 +132,27 @@ def test_a_faithful_plan_executes_open_loop_within_tolerance(rotate_plan):
     (o,) = doc["outcomes"]
     assert o["success"] and o["error_pos"] < 5e-3 and o["max_penetration"] < 1e-3
     assert o["max_tracking_error"] < 2e-3  # the pusher follows its commanded motion
+    assert doc["controller"] == "open-loop" and doc["trials"] == 1 and doc["success_rate"] == 1.0
+    assert o["effort"] == 0.0  # open loop adds nothing to the plan's pusher motion
+
+
+@pytest.mark.slow
+def test_perturbed_trials_write_json_csv_and_figure_to_out(tmp_path, rotate_plan):
+    import pandas as pd
+
+    out = tmp_path / "exec"
+    r = run("execute", str(rotate_plan), "--perturb", "start=0.003,0.003,0.03", "--perturb", "friction=0.8,1.2",
+            "--trials", "3", "--seed", "4", "--out", str(out))  # fmt: skip
+    assert r.returncode in (0, 1), r.stderr
+    doc = json.loads((out / "execution.json").read_text())
+    table = pd.read_csv(out / "execution.csv")
+    assert doc["trials"] == 3 == len(doc["outcomes"]) == len(table)
+    assert doc["success_rate"] == pytest.approx(table["success"].mean())
+    assert doc["perturbation"]["friction"] == [0.8, 1.2] and doc["perturbation"]["start"] == [0.003, 0.003, 0.03]
+    worlds = [o["world"] for o in doc["outcomes"]]
+    assert all(0.8 <= w["mu_table_scale"] <= 1.2 and abs(w["pose_offset"][0]) <= 0.003 for w in worlds)
+    assert len({w["mu_table_scale"] for w in worlds}) == 3  # a world per trial
+    assert (out / "execution.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 @pytest.mark.slow
@@ -144,7 +165,7 @@ def test_perturbed_trials_are_seeded(rotate_plan):
     sc = Scenario.from_dict(json.loads((rotate_plan / "result.json").read_text())["scenario"])
     df = pd.read_csv(rotate_plan / "trajectory.csv")
     rows = {c: df[c].to_numpy(float) for c in df.columns if c != "point"}
-    pert = Perturbation(pose=(0.003, 0.003, 0.03), friction_spread=0.2)
+    pert = Perturbation(start=(0.003, 0.003, 0.03), friction=(0.8, 1.2))
     a = [o.final_pose for o in trials(sc, rows, pert, 2, seed=1)]
     b = [o.final_pose for o in trials(sc, rows, pert, 2, seed=1)]
     c = [o.final_pose for o in trials(sc, rows, pert, 2, seed=2)]
@@ -157,15 +178,33 @@ def test_bad_execute_input_is_exit_2_and_writes_nothing(tmp_path, rotate_plan):
     r = run("execute", str(tmp_path / "nowhere"))
     assert r.returncode == 2 and "has no result.json" in r.stderr and "Traceback" not in r.stderr
     before = sorted(p.name for p in rotate_plan.iterdir())
+    (tmp_path / "a_file").write_text("x")
     for args, msg in (
         (["--trials", "0"], "--trials"),
-        (["--friction-spread", "1.5"], "--friction-spread"),
-        (["--pose", "-1", "0", "0"], "--pose"),
+        (["--perturb", "wind=1"], "--perturb: 'wind=1' is not KEY=VALUE"),
+        (["--perturb", "friction=0.8"], "--perturb friction: 2 comma-separated numbers"),
+        (["--perturb", "friction=nan,1.2"], "--perturb friction"),
+        (["--perturb", "mass=-1,1"], "--perturb mass"),
+        (["--perturb", "start=-1,0,0"], "--perturb start"),
+        (["--perturb", "com=inf"], "--perturb com"),
+        (["--controller", "pid"], "--controller"),
         (["--tol-pos", "0"], "--tol-pos"),
+        (["--out", str(tmp_path / "a_file")], "--out"),
     ):
         r = run("execute", str(rotate_plan), *args)
         assert r.returncode == 2 and msg in r.stderr and "Traceback" not in r.stderr, r.stderr
     assert sorted(p.name for p in rotate_plan.iterdir()) == before
+    # a plan that did not validate is refused
+    import shutil
+
+    bad = tmp_path / "invalid"
+    shutil.copytree(rotate_plan, bad)
+    doc = json.loads((bad / "result.json").read_text())
+    (bad / "result.json").write_text(json.dumps(doc | {"success": False}))
+    listing = sorted((p.name, p.stat().st_mtime_ns) for p in bad.iterdir())
+    r = run("execute", str(bad))
+    assert r.returncode == 2 and "did not validate" in r.stderr
+    assert sorted((p.name, p.stat().st_mtime_ns) for p in bad.iterdir()) == listing
 
 
 @pytest.mark.slow
