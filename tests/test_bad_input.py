@@ -298,3 +298,23 @@ def test_a_1000_vertex_polygon_is_refused_with_the_cap(capsys, tmp_path):
     end = SEED.index("\n", start)
     (tmp_path / "poly.toml").write_text(SEED[:start] + f"vertices = [{ring}]" + SEED[end:])
     refused(capsys, tmp_path, ["solve", "poly.toml"], "slider.vertices", "64")
+
+
+def test_execute_without_drake_is_exit_2_and_writes_nothing(tmp_path, monkeypatch, capsys):
+    """A valid plan folder, but Drake missing: a message naming Drake, exit status 2, no files."""
+    import json
+
+    import solvers
+    from problems import load_scenario
+    from study.cli import main
+
+    plan = tmp_path / "plan"
+    plan.mkdir()
+    (plan / "result.json").write_text(json.dumps({"success": True, "scenario": load_scenario("seed").to_dict()}))
+    cols = ("t", "x_s", "y_s", "theta_s", "x_p", "y_p", "vx_p", "vy_p")
+    (plan / "trajectory.csv").write_text(",".join(cols) + "\n" + "\n".join(",".join(["0.0"] * 8) for _ in range(2)))
+    before = sorted(p.name for p in plan.iterdir())
+    monkeypatch.setitem(solvers.MISSING, "snopt", "No module named 'pydrake'")
+    assert main(["execute", str(plan)]) == 2
+    assert "needs Drake" in capsys.readouterr().err
+    assert sorted(p.name for p in plan.iterdir()) == before
