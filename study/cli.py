@@ -179,7 +179,9 @@ def _cmd_execute(args: argparse.Namespace) -> int:
             for i, o in enumerate(outcomes)
         ]
     )
-    figure = _execution_figure(frame, outcomes, execution.controller)
+    from study.report.figures import execution as execution_figure
+
+    figure = execution_figure(frame, outcomes, execution.controller)
     atomic_write(out / "execution.json", json.dumps(jsonable(doc), indent=1).encode())
     atomic_write(out / "execution.csv", table.to_csv(index=False).encode())
     atomic_write(out / "execution.png", figure)
@@ -191,36 +193,6 @@ def _cmd_execute(args: argparse.Namespace) -> int:
     )
     print(f"wrote {out}/execution.json, execution.csv, execution.png")
     return 0 if ok == len(outcomes) else 1
-
-
-def _execution_figure(frame, outcomes, controller: str) -> bytes:
-    """PNG: the planned slider path and pose against each trial's executed one, overlaid."""
-    import io
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    fig, (ax_xy, ax_th) = plt.subplots(1, 2, figsize=(10, 4.2))
-    t = frame["t"].to_numpy(float)
-    ax_xy.plot(1e3 * frame["x_s"], 1e3 * frame["y_s"], "k-", lw=2, label="plan")
-    ax_th.plot(t, np.degrees(frame["theta_s"]), "k-", lw=2, label="plan")
-    for i, o in enumerate(outcomes):
-        tr = o.trajectory
-        colour = "tab:green" if o.success else "tab:red"
-        label = None if i else f"executed ({controller}; green: success)"
-        ax_xy.plot(1e3 * tr[:, 1], 1e3 * tr[:, 2], "-", color=colour, lw=0.8, alpha=0.7, label=label)
-        ax_th.plot(tr[:, 0], np.degrees(tr[:, 3]), "-", color=colour, lw=0.8, alpha=0.7, label=label)
-    ax_xy.set(xlabel="x (mm)", ylabel="y (mm)", title="slider centre", aspect="equal")
-    ax_th.set(xlabel="t (s)", ylabel="theta (deg)", title="slider angle")
-    ax_xy.legend(fontsize=8)
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    return buf.getvalue()
 
 
 def _schedule_arg(text: str):

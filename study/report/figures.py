@@ -7,7 +7,8 @@
 * :func:`scaling`: wall time and iterations vs N, log-log, with the fitted slope;
 * :func:`sparsity`: the constraint Jacobian of direct transcription next to that of a
   single-shooting formulation of the same task (seed Fig. 1);
-* :func:`animation`: a GIF of a plan.
+* :func:`animation`: a GIF of a plan;
+* :func:`execution`: a plan's slider path and angle against the executed trials, overlaid.
 """
 
 from __future__ import annotations
@@ -278,4 +279,22 @@ def drift(df: pd.DataFrame, title: str) -> bytes | None:
     ax.set_title(title + " (x: plan not valid)", fontsize=9)
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3, which="both")
+    return _png(fig)
+
+
+def execution(frame: pd.DataFrame, outcomes: list, controller: str) -> bytes:
+    """The planned slider path and angle (``trajectory.csv`` rows) against each executed
+    trial's (:class:`study.execute.Outcome`), overlaid; green trials succeeded."""
+    fig, (ax_xy, ax_th) = plt.subplots(1, 2, figsize=(10, 4.2))
+    ax_xy.plot(1e3 * frame["x_s"], 1e3 * frame["y_s"], "k-", lw=2, label="plan")
+    ax_th.plot(frame["t"], np.degrees(frame["theta_s"]), "k-", lw=2, label="plan")
+    for i, o in enumerate(outcomes):
+        tr = o.trajectory
+        colour = "tab:green" if o.success else "tab:red"
+        label = None if i else f"executed ({controller}; green: success)"
+        ax_xy.plot(1e3 * tr[:, 1], 1e3 * tr[:, 2], "-", color=colour, lw=0.8, alpha=0.7, label=label)
+        ax_th.plot(tr[:, 0], np.degrees(tr[:, 3]), "-", color=colour, lw=0.8, alpha=0.7, label=label)
+    ax_xy.set(xlabel="x (mm)", ylabel="y (mm)", title="slider centre", aspect="equal")
+    ax_th.set(xlabel="t (s)", ylabel="theta (deg)", title="slider angle")
+    ax_xy.legend(fontsize=8)
     return _png(fig)
