@@ -55,17 +55,24 @@ def _bounds(values: ArrayLike | None, n: int, default: float, what: str) -> Arra
 
 @dataclass(frozen=True)
 class Block:
-    """A named block of variables: ``x[start:start + size]`` reshaped to ``shape`` (row-major)."""
+    """A named block of variables: ``x[start:start + size]`` reshaped to ``shape`` (row-major),
+    or, when ``index`` is given, ``x[index]`` (a block spread over a stage-ordered vector)."""
 
     start: int
     shape: tuple[int, ...]
+    index: tuple[int, ...] | None = None
 
     @property
     def size(self) -> int:
         return int(np.prod(self.shape))
 
+    @property
+    def indices(self) -> Array:
+        """Positions in x of the block's entries, in row-major order."""
+        return np.arange(self.start, self.start + self.size) if self.index is None else np.asarray(self.index)
+
     def take(self, x: ArrayLike) -> Array:
-        return np.asarray(x, dtype=float).ravel()[self.start : self.start + self.size].reshape(self.shape)
+        return np.asarray(x, dtype=float).ravel()[self.indices].reshape(self.shape)
 
 
 class Counters(dict):
@@ -310,4 +317,34 @@ class MPCC(NLP):
             name=self.name,
             blocks=self.blocks,
             meta=self.meta,
+        )
+
+    def permuted(self, var_order: ArrayLike, row_order: ArrayLike, meta: dict[str, Any] | None = None) -> MPCC:
+        """The same MPCC with its variables and rows reordered: new x = x[var_order], new g =
+        g[row_order] (pairs keep their order). Blocks follow their variables; ``meta`` is merged in."""
+        pv, pr = np.asarray(var_order, int), np.asarray(row_order, int)
+        if sorted(pv.tolist()) != list(range(self.nx)) or sorted(pr.tolist()) != list(range(self.ng)):
+            raise ValueError("permuted: var_order and row_order must be permutations of the variables and rows")
+        where = np.empty(self.nx, int)
+        where[pv] = np.arange(self.nx)  # new position of each old variable
+        blocks = {name: Block(0, b.shape, tuple(int(i) for i in where[b.indices])) for name, b in self.blocks.items()}
+        rows = self.meta.get("row_labels")
+        extra = {"row_labels": [rows[i] for i in pr]} if rows is not None else {}
+        return MPCC(
+            x=self.x[pv.tolist()],
+            f=self.f,
+            g=self.g[pr.tolist()],
+            lbg=self.lbg[pr],
+            ubg=self.ubg[pr],
+            lbx=self.lbx[pv],
+            ubx=self.ubx[pv],
+            x0=self.x0[pv],
+            p=self.p,
+            p_value=self.p_value,
+            G=self.G,
+            H=self.H,
+            pair_labels=self.pair_labels,
+            name=self.name,
+            blocks=blocks,
+            meta=self.meta | extra | dict(meta or {}),
         )

@@ -56,6 +56,25 @@ try:
 except ImportError as exc:  # pragma: no cover
     MISSING["casadi-sqp"] = MISSING["casadi-sqp-qrqp"] = str(exc)
 
+try:
+    import casadi as _casadi
+
+    if not _casadi.has_nlpsol("fatrop"):
+        raise ImportError("this CasADi build has no fatrop plugin")
+    from solvers import fatrop as _fatrop
+
+    REGISTRY["fatrop"] = BackendInfo(
+        "fatrop",
+        _fatrop.solve,
+        "FATROP structure-exploiting interior point via CasADi nlpsol (stage layout)",
+        True,
+        _fatrop.check_options,
+        layout=_fatrop.LAYOUT,
+        schedule=_fatrop.SCHEDULE,
+    )
+except ImportError as exc:  # pragma: no cover - CasADi's wheels ship the plugin
+    MISSING["fatrop"] = str(exc)
+
 # Drake (the optional extra pushstudy[snopt]) is large: it is found here but imported on first use
 if importlib.util.find_spec("pydrake") is not None:
     from solvers import snopt as _snopt

@@ -7,7 +7,9 @@ and returns a :class:`SolverResult`. A solver's own success flag is kept only as
 
 from __future__ import annotations
 
+import os
 import re
+import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -48,6 +50,23 @@ class SolverResult:
             raise ValueError(f"cause {self.cause!r} is not one of {CAUSES}")
 
 
+def cpu_seconds() -> float:
+    """CPU seconds used by this process and by its children that have ended (a backend that
+    solves in a child process, :mod:`solvers.fatrop`): the clock of every time limit here."""
+    t = os.times()
+    return time.process_time() + t.children_user + t.children_system
+
+
+def child_cpu_seconds(pid: int) -> float:
+    """CPU seconds used so far by the running process ``pid`` (Linux ``/proc``; 0 elsewhere)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime + stime
+
+
 class Backend(Protocol):
     def __call__(
         self,
@@ -85,6 +104,8 @@ class BackendInfo:
     description: str
     warm_duals: bool  # accepts multipliers as a warm start
     check_options: Callable[[Mapping[str, Any]], None] = _any_options  # raises ValueError naming a bad key
+    layout: str = "blocks"  # the transcription layout the backend reads (problems.pushing.transcription)
+    schedule: str = "scholtes"  # the relaxation scheme used when none is given (study.schedules)
 
 
 def failed(message: str, x0: np.ndarray, status: str = "error", raw: str | None = None) -> SolverResult:

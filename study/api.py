@@ -13,6 +13,8 @@ import numpy as np
 from problems import MPCC, Scenario, build_pushing, load_scenario
 from problems.pushing.guess import initial_guess
 from problems.pushing.model import SliderModel
+from solvers import REGISTRY
+from solvers.base import cpu_seconds
 from study.refine import Refinement, euler_start, interval_defects, refined_mesh, refined_problem
 from study.schedules import Schedule, ScheduleRun, polish_from, run, schedule_from
 from study.validate import validate
@@ -63,10 +65,18 @@ class RunRecord:
         )
 
 
+def _stage_form(solver: str) -> dict[str, Any]:
+    """The Euler build options a backend needs: FATROP reads the stage form
+    (``substitute_next_state``, ``layout="stages"``), the others the default form."""
+    if solver in REGISTRY and REGISTRY[solver].layout == "stages":
+        return {"substitute_next_state": True, "layout": "stages"}
+    return {}
+
+
 def solve(
     problem: MPCC | Scenario | str | Path,
     solver: str = "ipopt",
-    schedule: str | Mapping[str, Any] | None = "scholtes",
+    schedule: str | Mapping[str, Any] | None = None,
     *,
     transcription: str = "euler",
     friction: str = "seed",
@@ -79,6 +89,7 @@ def solve(
 ) -> RunRecord:
     """Solve an MPCC or a pushing scenario (name, path or Scenario) and validate the result.
 
+    ``schedule`` None is the backend's own default (``BackendInfo.schedule``).
     ``time_limit`` counts the CPU seconds of this process (so that a verdict does not depend
     on the machine's load); ``wall_time`` is recorded beside it.
     ``x0`` (one value per MPCC variable) replaces the problem's own start point.
@@ -87,12 +98,14 @@ def solve(
     (:mod:`study.refine`) until the plan is faithful (a finer plan that is not valid ends it);
     the most faithful valid plan it met is returned. ``False`` solves on the given mesh only.
     """
-    t0, cpu0 = time.perf_counter(), time.process_time()
+    t0, cpu0 = time.perf_counter(), cpu_seconds()
+    if schedule is None:  # the backend's own default scheme (scholtes; FATROP: penalty)
+        schedule = REGISTRY[solver].schedule if solver in REGISTRY else "scholtes"
     sch = schedule_from(schedule)
     config: dict[str, Any] = {"solver": solver, "schedule": sch.to_dict(), "options": dict(options or {})}
 
     def remaining() -> float | None:
-        return None if time_limit is None else time_limit - (time.process_time() - cpu0)
+        return None if time_limit is None else time_limit - (cpu_seconds() - cpu0)
 
     runs: list[tuple[int, ScheduleRun]] = []
 
@@ -102,11 +115,12 @@ def solve(
         sigma is small, while the branch they identify is already right)."""
         return replace(sch, sigma0=max(sch.sigma_min, min(sch.sigma0, sigma0)), polish_each_stage=True)
 
+    stage_form = _stage_form(solver) if transcription == "euler" else {}
     if isinstance(problem, MPCC):
         mpcc = problem
     else:
         scenario = load_scenario(problem)
-        mpcc = build_pushing(scenario, transcription=transcription, friction=friction, knots=knots)
+        mpcc = build_pushing(scenario, transcription=transcription, friction=friction, knots=knots, **stage_form)
         config |= {"transcription": transcription, "friction": friction, "knots": mpcc.meta["knots"]}
     t_build = time.perf_counter() - t0  # s building the MPCC; the solves report their own set-up
     # (start name, schedule, start point, share of the time left) of each try, the later ones
@@ -118,7 +132,14 @@ def solve(
         # first stage fails (a recovery never rescued one). The default guess under the full
         # schedule is the last fallback, with the time left. The seed's Euler (contact at the
         # start of each step) is the better start (docs/decisions.md).
-        coarse = build_pushing(scenario, transcription="euler", friction=friction, knots=knots, euler_contact="start")
+        coarse = build_pushing(
+            scenario,
+            transcription="euler",
+            friction=friction,
+            knots=knots,
+            euler_contact="start",
+            **_stage_form(solver),
+        )
 
         def euler_plan(schedule: Schedule) -> Callable[[], np.ndarray | None]:
             def start() -> np.ndarray | None:
@@ -232,7 +253,7 @@ def solve(
         evaluations={k: sum(r.evaluations.get(k, 0) for _, r in runs) for k in res.evaluations},
         config=config,
         mpcc=mpcc,
-        cpu_time=time.process_time() - cpu0,
+        cpu_time=cpu_seconds() - cpu0,
     )
 
 

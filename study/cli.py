@@ -41,8 +41,9 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--solver", default="ipopt")
     s.add_argument(
         "--schedule",
-        default="scholtes",
-        help='a scheme name, or a JSON object such as \'{"scheme": "scholtes", "sigma0": 0.1}\'',
+        default=None,
+        help='a scheme name, or a JSON object such as \'{"scheme": "scholtes", "sigma0": 0.1}\' '
+        "(default: the backend's, scholtes; fatrop: penalty)",
     )
     s.add_argument("--transcription", default="euler", choices=TRANSCRIPTIONS)
     s.add_argument("--friction", default="seed", choices=FRICTIONS)
@@ -219,8 +220,8 @@ def _cmd_solve(args: argparse.Namespace) -> int:
             if not 2 <= args.knots <= MAX_KNOTS:
                 raise UsageError(f"--knots: must be between 2 and {MAX_KNOTS}, got {args.knots}")
             scenario = scenario.with_(knots=args.knots)
-        get(args.solver)
-        schedule = schedule_from(_schedule_arg(args.schedule))
+        backend = get(args.solver)
+        schedule = schedule_from(backend.schedule if args.schedule is None else _schedule_arg(args.schedule))
         if not (args.time_limit > 0 and args.time_limit < float("inf")):
             raise UsageError(f"--time-limit: must be a positive number of seconds, got {args.time_limit}")
         out = args.out or Path("out") / f"{scenario.name}_{args.transcription}_{args.friction}_N{scenario.knots}"

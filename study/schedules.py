@@ -33,6 +33,7 @@ import numpy as np
 from problems.fields import check_field_types
 from problems.mpcc import MPCC
 from solvers import get as get_backend
+from solvers.base import cpu_seconds
 from study.relaxation import SCHEMES, Branches, relax
 
 RULES = ("geometric", "superlinear")
@@ -166,10 +167,10 @@ def run(
     ``time_limit`` (CPU seconds of this process) bounds the whole run: no stage starts after it, and each stage gets
     the remaining time as the backend's ``max_cpu_time``.
     """
-    t_start = time.process_time()
+    t_start = cpu_seconds()
 
     def remaining() -> float:  # CPU s left of time_limit
-        return time_limit - (time.process_time() - t_start)
+        return time_limit - (cpu_seconds() - t_start)
 
     def polish(left: float | None) -> None:  # the polish, with ``left`` CPU s (None: no limit)
         opts = options if left is None else dict(options or {}) | {"max_cpu_time": left}

@@ -80,7 +80,7 @@ def initial_guess(mpcc: MPCC, model: SliderModel, overrides: dict[str, np.ndarra
 
     def put(name: str, value: np.ndarray) -> None:
         b = blocks[name]
-        x0[b.start : b.start + b.size] = np.broadcast_to(value, b.shape).ravel()
+        x0[b.indices] = np.broadcast_to(value, b.shape).ravel()
 
     put("X", X)
     U = np.clip(np.diff(X[:, 8:10], axis=0) / h, -model.scenario.u_max, model.scenario.u_max)

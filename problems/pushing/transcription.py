@@ -104,6 +104,7 @@ from problems.pushing.friction import SMOOTHINGS, SPEED_SMOOTHING, smoothed_spee
 from problems.pushing.guess import initial_guess
 from problems.pushing.model import SliderModel
 from problems.scenario import Scenario
+from problems.stages import row_order, variable_order
 from problems.variables import VariableLayout
 
 Transcription = Literal["euler", "collocation"]
@@ -112,6 +113,8 @@ TRANSCRIPTIONS = ("euler", "collocation")
 FRICTIONS = ("seed", "complementarity")
 EulerContact = Literal["end", "start"]
 EULER_CONTACTS = ("end", "start")
+Layout = Literal["blocks", "stages"]
+LAYOUTS = ("blocks", "stages")
 DEFAULT_SMOOTHING = {"euler": "sqrt", "collocation": "huber"}  # measured choices, see module docstring
 
 
@@ -183,6 +186,8 @@ def build(
     smoothing: str | None = None,
     mesh: np.ndarray | None = None,
     euler_contact: EulerContact = "end",
+    substitute_next_state: bool = False,
+    layout: Layout = "blocks",
 ) -> MPCC:
     """Build the pushing MPCC of a scenario. ``guess`` overrides blocks of the start point;
     ``speed_smoothing`` is delta (m/s) of the seed friction's ``|v|_delta`` and ``smoothing``
@@ -190,7 +195,14 @@ def build(
     ``mesh`` (collocation only) gives the N interval lengths h_n (s, summing to the horizon);
     default: N equal intervals. ``euler_contact`` (Euler only): where step n's force acts and
     meets its contact rows, ``"end"`` (x_{n+1}, default) or ``"start"`` (x_n, the seed's; the
-    start point :func:`study.api.solve` builds for collocation)."""
+    start point :func:`study.api.solve` builds for collocation). ``substitute_next_state``
+    (Euler only): write step n's friction and contact rows at ``F(x_n, u_n)``, the right-hand
+    side of its dynamics, instead of at the variable x_{n+1} (the same feasible set; the stage
+    form x_{n+1} = F(x_n, u_n) with path rows in (x_n, u_n) only). ``layout`` orders the same
+    variables and rows: ``"blocks"`` (default) block after block (all X, then all U, ...);
+    ``"stages"`` (Euler with ``substitute_next_state``) stage after stage, x_n then step n's
+    other variables, rows ``dynamics_n`` then step n's other rows (:mod:`problems.stages`,
+    FATROP's form)."""
     if not speed_smoothing > 0:
         raise ValueError(f"speed_smoothing: must be > 0 m/s, got {speed_smoothing!r}")
     smoothing = DEFAULT_SMOOTHING.get(transcription, "sqrt") if smoothing is None else smoothing
@@ -202,7 +214,21 @@ def build(
         raise ValueError(f"friction: {friction!r} is not one of {FRICTIONS}")
     if euler_contact not in EULER_CONTACTS:
         raise ValueError(f"euler_contact: {euler_contact!r} is not one of {EULER_CONTACTS}")
+    if layout not in LAYOUTS:
+        raise ValueError(f"layout: {layout!r} is not one of {LAYOUTS}")
     colloc = transcription == "collocation"
+    if layout == "stages" and colloc:
+        raise ValueError(
+            "layout: 'stages' is for transcription='euler' only; collocation's rows couple x_n, "
+            "the midpoint x_c and x_{n+1}, which is not a stage form x_{n+1} = F(x_n, u_n)"
+        )
+    if substitute_next_state and colloc:
+        raise ValueError("substitute_next_state: for transcription='euler' only")
+    if layout == "stages" and not substitute_next_state:
+        raise ValueError(
+            "layout: 'stages' needs substitute_next_state=True; otherwise step n's friction and "
+            "contact rows involve the variable x_{n+1}, which is not a stage form"
+        )
     if mesh is not None:
         hs = np.asarray(mesh, float).ravel()
         if not colloc:
@@ -270,14 +296,17 @@ def build(
         C.geq(ca.dot(W[j, :].T, d))
         C.eq(ca.sum1(W[j, :].T) - 1.0)
 
-    def friction_link(j: int, x: ca.SX, at_rest: bool = False) -> ca.SX:
-        fdir = ca.reshape(DIR[j, :], 2, S).T  # S x 2
+    def directions(j: int) -> ca.SX:
+        """The friction direction variables d_i of point j, an S x 2 matrix (world frame)."""
+        return ca.reshape(DIR[j, :], 2, S).T
+
+    def friction_link(j: int, x: ca.SX, fdir: ca.SX, at_rest: bool = False) -> None:
         C.tag = f"friction[{j}]"
         if at_rest:  # velocity fixed to 0 by the task: static friction anywhere in the disk
             V.bound("speed", (j, slice(None)), 0.0, 0.0)
             for i in range(S):
                 C.add(ca.sumsqr(fdir[i, :]), -np.inf, 1.0)
-            return fdir
+            return
         for i, vi in enumerate(model.support_velocities(x)):
             di, si = fdir[i, :].T, SPD[j, i]
             C.eq(vi - di * si)
@@ -287,22 +316,36 @@ def build(
                 C.eq(si - smoothed_speed(ca.sumsqr(vi), speed_smoothing, smoothing))
             else:
                 C.pair(si, 1.0 - ca.sumsqr(di), f"friction[{j},{i}]")
-        return fdir
 
     # ------------------------------------------------------------------ dynamics
     if not colloc:
         for n in range(N):
-            xn, xn1 = xs[n], xs[n + 1]
-            # friction of step n opposes v_{n+1}
-            fdir = friction_link(n, xn1, at_rest=n == N - 1 and scenario.rest_at_goal)
-            # the contact force of step n acts at x_{n+1} (or x_n) and meets its contact rows there;
-            # the friction's lever arms are at q_{n+1}
-            xf = xn1 if euler_contact == "end" else xn
-            a = model.acceleration(xf, U[n, :].T, LAM[n, :].T, FT[n, :].T, fdir, x_fric=xn1)
+            xn, fdir = xs[n], directions(n)
+            at_rest = n == N - 1 and scenario.rest_at_goal
+            if not substitute_next_state:
+                xn1 = xs[n + 1]
+                # friction of step n opposes v_{n+1}
+                friction_link(n, xn1, fdir, at_rest=at_rest)
+                # the contact force of step n acts at x_{n+1} (or x_n) and meets its contact rows
+                # there; the friction's lever arms are at q_{n+1}
+                xf = xn1 if euler_contact == "end" else xn
+                a = model.acceleration(xf, U[n, :].T, LAM[n, :].T, FT[n, :].T, fdir, x_fric=xn1)
+                C.tag = f"dynamics[{n}]"
+                C.eq(xn1[0:5] - (xn[0:5] + h * xn[5:10]))
+                C.eq(xn1[5:10] - (xn[5:10] + h * a))
+                contact(n, xf, LAM[n, :].T, FT[n, :].T)
+                continue
+            # the same rows written at x_{n+1} = F(x_n, u_n, forces_n) instead of the variable
+            # x_{n+1}: every row of step n but its dynamics then involves stage n's variables only
+            q_next = xn[0:5] + h * xn[5:10]
+            x_pos = ca.vertcat(q_next, xn[5:10])  # the positions of x_{n+1} (the acceleration uses positions only)
+            xf = x_pos if euler_contact == "end" else xn
+            a = model.acceleration(xf, U[n, :].T, LAM[n, :].T, FT[n, :].T, fdir, x_fric=x_pos)
+            x_next = ca.vertcat(q_next, xn[5:10] + h * a)
             C.tag = f"dynamics[{n}]"
-            C.eq(xn1[0:5] - (xn[0:5] + h * xn[5:10]))
-            C.eq(xn1[5:10] - (xn[5:10] + h * a))
-            contact(n, xf, LAM[n, :].T, FT[n, :].T)
+            C.eq(xs[n + 1] - x_next)
+            friction_link(n, x_next, fdir, at_rest=at_rest)
+            contact(n, x_next if euler_contact == "end" else xn, LAM[n, :].T, FT[n, :].T)
         for n in range(N + 1):
             outside(n, xs[n])
     else:
@@ -311,7 +354,9 @@ def build(
         # midpoint's velocity (the one-sided limit), so it cannot push a slider at rest.
         pts = [xs[j // 2] if j % 2 == 0 else XC[j // 2, :].T for j in range(2 * N + 1)]
         rest_knots = {0} | ({2 * N} if scenario.rest_at_goal else set())
-        fdirs = {j: friction_link(j, pts[j]) for j in range(2 * N + 1) if j not in rest_knots}
+        fdirs = {j: directions(j) for j in range(2 * N + 1) if j not in rest_knots}
+        for j, fdir in fdirs.items():
+            friction_link(j, pts[j], fdir)
         for j in rest_knots:
             V.bound("fdir", (j, slice(None)), 0.0, 0.0)  # unused: fixed
             V.bound("speed", (j, slice(None)), 0.0, 0.0)
@@ -385,7 +430,28 @@ def build(
             "speed_smoothing": speed_smoothing,
             "smoothing": smoothing if friction == "seed" else None,
             "row_labels": C.rows,
+            "layout": "blocks",
+            "substitute_next_state": substitute_next_state,
         },
     )
     mpcc.x0 = initial_guess(mpcc, model, overrides=guess)
-    return mpcc
+    return mpcc if layout == "blocks" else _stage_ordered(mpcc)
+
+
+def _stage_and_state(mpcc: MPCC) -> tuple[np.ndarray, np.ndarray]:
+    """Stage and state flag of each Euler variable: stage n holds x_n (the state) and row n of
+    every other block (step n's control, forces, slacks and friction; stage N its
+    non-penetration weights)."""
+    stage, state = np.empty(mpcc.nx, int), np.zeros(mpcc.nx, bool)
+    for name, b in mpcc.blocks.items():
+        stage[b.indices] = np.repeat(np.arange(b.shape[0]), b.shape[1])
+        state[b.indices] = name == "X"
+    return stage, state
+
+
+def _stage_ordered(mpcc: MPCC) -> MPCC:
+    """The Euler MPCC in stage order (:func:`_stage_and_state`, :mod:`problems.stages`)."""
+    var_order, stages = variable_order(*_stage_and_state(mpcc))
+    x_staged = mpcc.x[var_order.tolist()]
+    rows, _ = row_order(mpcc.g, x_staged, stages, mpcc.meta["row_labels"])
+    return mpcc.permuted(var_order, rows, meta={"layout": "stages", "stages": stages})

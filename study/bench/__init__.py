@@ -367,7 +367,60 @@ def ipopt_section(repeats: int = REPEATS) -> list[str]:
     ]
 
 
-SECTIONS = {"ipopt": ipopt_section, "fidelity": fidelity_section, "slsqp": slsqp_section, "sqp": sqp_section}
+FATROP_KNOTS = (10, 40, 160)
+FATROP_LIMIT = 900.0  # CPU s per run
+
+
+def fatrop_section(knots=FATROP_KNOTS) -> list[str]:
+    """FATROP against Ipopt on the seed task (Euler, seed friction, penalty schedule: FATROP's
+    default), N = 10, 40, 160, one run each, in turn so that both see the same machine."""
+    from study.api import solve
+
+    rows = []
+    for n in knots:
+        for solver in ("ipopt", "fatrop"):
+            rec = solve("seed", solver=solver, schedule="penalty", knots=n, time_limit=FATROP_LIMIT)
+            m = rec.metrics
+            rows.append(
+                {
+                    "knots": n,
+                    "solver": solver,
+                    "valid": rec.success,
+                    "status": rec.status,
+                    "iterations": rec.iterations,
+                    "wall_s": rec.wall_time,
+                    "solve_s": rec.solve_time,
+                    "ms_per_iter": 1e3 * rec.solve_time / max(rec.iterations, 1),
+                    "objective": rec.objective,
+                    "drift_mm": 1e3 * m.get("drift_pos", float("nan")),
+                }
+            )
+            print(rows[-1], flush=True)
+    lines = [
+        "\n## FATROP against Ipopt on the seed task\n",
+        "Euler, seed friction, the penalty schedule (FATROP's default), one run per solver and N, in turn. "
+        "`solve_s` is the time inside the backends (all stages and the polish); `ms_per_iter` divides it by "
+        "the iterations of all stages (FATROP's include its restoration iterations). Both solve the same "
+        "NLP: FATROP reads it in the stage layout, Ipopt in the block layout.\n",
+        *_table(rows),
+        "",
+    ]
+    for n in knots:
+        ip, fa = (next(r for r in rows if r["knots"] == n and r["solver"] == s) for s in ("ipopt", "fatrop"))
+        lines.append(
+            f"- N = {n}: time per iteration FATROP / Ipopt = {fa['ms_per_iter'] / ip['ms_per_iter']:.2f}; "
+            f"wall time FATROP / Ipopt = {fa['wall_s'] / ip['wall_s']:.2f}."
+        )
+    return lines
+
+
+SECTIONS = {
+    "ipopt": ipopt_section,
+    "fatrop": fatrop_section,
+    "fidelity": fidelity_section,
+    "slsqp": slsqp_section,
+    "sqp": sqp_section,
+}
 BENCH_FILE = Path("results/bench.md")
 
 
@@ -422,6 +475,7 @@ def main(argv: list[str] | None = None) -> int:
         lines += fidelity_section()
         lines += slsqp_section()
         lines += sqp_section()
+        lines += fatrop_section()
     BENCH_FILE.parent.mkdir(exist_ok=True)
     atomic_write(BENCH_FILE, ("\n".join(lines).rstrip("\n") + "\n").encode())
     print("\n".join(lines))
