@@ -176,12 +176,26 @@ def _iterations(stats: Mapping[str, Any]) -> int:
 
 
 def check_options(options: Mapping[str, Any]) -> None:
-    """FATROP judges its own options when a solver is built; the adapter checks value types."""
+    """FATROP itself judges each option (it reads them when it first solves): an unknown name
+    or a refused value is a ``ValueError`` naming it."""
+    x = ca.SX.sym("x")
     for key, value in options.items():
         if key in COMMON_OPTIONS:
             continue
-        if not isinstance(value, bool | int | float | str):
-            raise ValueError(f"options.{key}: FATROP options are numbers, booleans or strings, got {value!r}")
+        try:
+            probe = ca.nlpsol(
+                "fatrop_check",
+                "fatrop",
+                {"x": x, "f": x**2},
+                {"fatrop": {key: value, "print_level": 0}, "print_time": False, "structure_detection": "none"},
+            )
+            probe(x0=1.0)
+        except RuntimeError as exc:
+            reason = re.sub(r"^.*?\.cpp:\d+: ", "", str(exc).strip().splitlines()[-1])
+            raise ValueError(
+                f"options.{key}: FATROP refuses {value!r} ({reason}); the adapter's keys are "
+                f"{', '.join(sorted(set(DEFAULTS) | COMMON_OPTIONS))}, the others go to FATROP as they are"
+            ) from None
 
 
 def solve(

@@ -192,6 +192,11 @@ def study_file(tmp_path: Path, text: str) -> Path:
         ('solvers = ["ipopt"]', 'solvers = [{name = "slsqp", options = {tol = 1}}]', "grid[0].solvers[0].options.tol"),
         (
             'solvers = ["ipopt"]',
+            'solvers = [{name = "fatrop", options = {mu_start = 0.1}}]',
+            "grid[0].solvers[0].options.mu_start",
+        ),
+        (
+            'solvers = ["ipopt"]',
             'solvers = [{name = "sqp", options = {qp = "cvxpy"}}]',
             "grid[0].solvers[0].options.qp",
         ),
