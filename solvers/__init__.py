@@ -67,7 +67,7 @@ try:
         "fatrop",
         _fatrop.solve,
         "FATROP structure-exploiting interior point via CasADi nlpsol (stage layout)",
-        True,
+        False,
         _fatrop.check_options,
         layout=_fatrop.LAYOUT,
         schedule=_fatrop.SCHEDULE,

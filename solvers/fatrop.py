@@ -10,9 +10,10 @@ back. An NLP with a variable shared by all stages (the ``elastic-inf`` slack) ha
 form, and the solve is an ``error`` that says so. An NLP without stages (MacMPEC, a test
 problem) is solved in FATROP's general mode (``structure_detection = "none"``, one dense stage).
 
-Options (with defaults): ``max_iter`` 3000, ``tol`` 1e-8, ``max_cpu_time`` (s) 600,
-``warm_start_duals`` True (FATROP's ``warm_start_init_point``); other keys go to FATROP as
-they are. FATROP has no time limit and CasADi calls no iteration callback for it, so the
+Options (with defaults): ``max_iter`` 3000, ``tol`` 1e-8, ``max_cpu_time`` (s) 600; other
+keys go to FATROP as they are. FATROP through CasADi initialises its multipliers itself
+(passing ``lam_g0``, even far-off values, gives the same iterates), so the adapter takes no
+dual warm start (``warm_start_duals`` is accepted and has no effect). FATROP has no time limit and CasADi calls no iteration callback for it, so the
 solve runs in a forked child process that is stopped at ``max_cpu_time`` CPU seconds
 (a ``timeout``; the CPU the child used is counted as the caller's, :func:`solvers.base.cpu_seconds`).
 """
@@ -142,17 +143,13 @@ def _structure(nlp: NLP) -> tuple[ca.SX, np.ndarray, np.ndarray, np.ndarray, dic
     )
 
 
-def _solver(
-    nlp: NLP, opts: dict[str, Any], warm: bool
-) -> tuple[ca.Function, np.ndarray, np.ndarray, np.ndarray, float]:
-    key = ("fatrop", warm, tuple(sorted((k, repr(v)) for k, v in opts.items())))
+def _solver(nlp: NLP, opts: dict[str, Any]) -> tuple[ca.Function, np.ndarray, np.ndarray, np.ndarray, float]:
+    key = ("fatrop", tuple(sorted((k, repr(v)) for k, v in opts.items())))
     if key in nlp.cache:
         return (*nlp.cache[key], 0.0)
     t0 = time.perf_counter()
     g, rows, lbg, ubg, structure = _structure(nlp)
     fatrop = {"print_level": 0} | dict(opts)
-    if warm:
-        fatrop["warm_start_init_point"] = True
     solver = ca.nlpsol(
         "fatrop_" + re.sub(r"[^A-Za-z0-9]+", "_", nlp.name).strip("_"),
         "fatrop",
@@ -208,20 +205,16 @@ def solve(
     options: Mapping[str, Any] | None = None,
 ) -> SolverResult:
     opts = DEFAULTS | dict(options or {})
-    warm = lam_g0 is not None and bool(opts.pop("warm_start_duals", True))
+    opts.pop("warm_start_duals", None)
     cpu_limit = float(opts.pop("max_cpu_time"))
     try:
-        solver, rows, lbg, ubg, build = _solver(nlp, opts, warm)
+        solver, rows, lbg, ubg, build = _solver(nlp, opts)
     except (ValueError, RuntimeError) as exc:
         return failed(str(exc), x0)
     fixed = _fixed(nlp)
     lbx, ubx = nlp.lbx.copy(), nlp.ubx.copy()
     lbx[fixed], ubx[fixed] = -np.inf, np.inf
     args: dict[str, Any] = {"x0": x0, "p": p, "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
-    if warm:
-        args["lam_g0"] = np.r_[np.asarray(lam_g0, float), np.zeros(fixed.size)][rows]
-        if lam_x0 is not None:
-            args["lam_x0"] = lam_x0
     t0 = time.perf_counter()
     kind, sol, st = _solve_limited(solver, args, cpu_limit)
     wall = time.perf_counter() - t0
