@@ -65,7 +65,7 @@ class RunRecord:
         )
 
 
-def _stage_form(solver: str) -> dict[str, Any]:
+def stage_form(solver: str) -> dict[str, Any]:
     """The Euler build options a backend needs: FATROP reads the stage form
     (``substitute_next_state``, ``layout="stages"``), the others the default form."""
     if solver in REGISTRY and REGISTRY[solver].layout == "stages":
@@ -115,12 +115,12 @@ def solve(
         sigma is small, while the branch they identify is already right)."""
         return replace(sch, sigma0=max(sch.sigma_min, min(sch.sigma0, sigma0)), polish_each_stage=True)
 
-    stage_form = _stage_form(solver) if transcription == "euler" else {}
+    form = stage_form(solver) if transcription == "euler" else {}
     if isinstance(problem, MPCC):
         mpcc = problem
     else:
         scenario = load_scenario(problem)
-        mpcc = build_pushing(scenario, transcription=transcription, friction=friction, knots=knots, **stage_form)
+        mpcc = build_pushing(scenario, transcription=transcription, friction=friction, knots=knots, **form)
         config |= {"transcription": transcription, "friction": friction, "knots": mpcc.meta["knots"]}
     t_build = time.perf_counter() - t0  # s building the MPCC; the solves report their own set-up
     # (start name, schedule, start point, share of the time left) of each try, the later ones
@@ -138,7 +138,7 @@ def solve(
             friction=friction,
             knots=knots,
             euler_contact="start",
-            **_stage_form(solver),
+            **stage_form(solver),
         )
 
         def euler_plan(schedule: Schedule) -> Callable[[], np.ndarray | None]:

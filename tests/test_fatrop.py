@@ -19,6 +19,16 @@ def test_fatrop_plans_the_seed_task_under_its_default_schedule():
     assert rec.config["schedule"]["scheme"] == "penalty"
     assert rec.success, rec.summary()
     assert rec.mpcc.meta["layout"] == "stages"
+    # the report reads a stored FATROP point in the layout it was solved in
+    from study.report.figures import _mpcc_of
+
+    sc = load_scenario("seed")
+    stored = {
+        "config": {"solver": "fatrop", "transcription": "euler", "friction": "seed", "scenario_data": sc.to_dict()}
+    }
+    X = _mpcc_of(stored).unpack(rec.x)["X"]
+    np.testing.assert_allclose(X[0], np.r_[sc.start, sc.pusher_start, np.zeros(5)], atol=1e-9)
+    np.testing.assert_allclose(X[-1, :3], sc.goal, atol=np.max(sc.goal_tolerance) + 1e-6)
 
 
 def test_fatrop_refuses_a_variable_shared_by_all_stages():

@@ -34,11 +34,14 @@ def _png(fig) -> bytes:
 
 
 def _mpcc_of(rec: dict[str, Any]):
+    """The MPCC a record's ``x`` belongs to, in the layout its backend read (FATROP: stages)."""
     from problems import Scenario, build_pushing
+    from study.api import stage_form
 
     c = rec["config"]
+    form = stage_form(c["solver"]) if c["transcription"] == "euler" else {}
     return build_pushing(
-        Scenario.from_dict(c["scenario_data"]), transcription=c["transcription"], friction=c["friction"]
+        Scenario.from_dict(c["scenario_data"]), transcription=c["transcription"], friction=c["friction"], **form
     )
 
 
