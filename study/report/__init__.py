@@ -149,11 +149,11 @@ def write_report(out: Path, with_animation: bool = True) -> Path:
         atomic_write(out / f"summary_{name}.csv", t.to_csv(index=False).encode())
     fig = out / "figures"
     made: list[tuple[str, str]] = []
-    # plans of each backend on the seed task (scholtes if present, else its best schedule)
+    # plans of each backend on the seed task: a valid one if it has one (scholtes first), else scholtes
     seed = [r for r in records if r["config"]["scenario"] == "seed" and r["config"]["transcription"] == "euler"]
     if seed:
         chosen = {}
-        for r in sorted(seed, key=lambda r: (r["config"]["schedule"]["name"] != "scholtes", not r.get("success"))):
+        for r in sorted(seed, key=lambda r: (not r.get("success"), r["config"]["schedule"]["name"] != "scholtes")):
             chosen.setdefault(r["config"]["solver"], r)
         if _write_png(fig / "plans_seed.png", figures.plans(list(chosen.values()), "Seed task (Euler)")):
             made.append(("plans_seed.png", "Each backend's plan on the seed task (the seed's Fig. 4 view)."))
