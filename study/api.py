@@ -90,8 +90,9 @@ def solve(
     """Solve an MPCC or a pushing scenario (name, path or Scenario) and validate the result.
 
     ``schedule`` None is the backend's own default (``BackendInfo.schedule``).
-    ``time_limit`` counts the CPU seconds of this process (so that a verdict does not depend
-    on the machine's load); ``wall_time`` is recorded beside it.
+    ``time_limit`` counts the CPU seconds of this process and of its ended children
+    (:func:`solvers.base.cpu_seconds`), so that a verdict does not depend on the machine's
+    load; ``wall_time`` is recorded beside it.
     ``x0`` (one value per MPCC variable) replaces the problem's own start point.
     ``refinement`` (collocation only; default on there, ``Refinement()``) bisects the mesh
     intervals whose force replay drifts and re-solves from the interpolated plan

@@ -164,8 +164,9 @@ def run(
 ) -> ScheduleRun:
     """Solve ``mpcc`` with backend ``solver`` under ``schedule``; never raises for solver failures.
 
-    ``time_limit`` (CPU seconds of this process) bounds the whole run: no stage starts after it, and each stage gets
-    the remaining time as the backend's ``max_cpu_time``.
+    ``time_limit`` (CPU seconds of this process and its ended children) bounds the whole run:
+    no stage starts after it, and each stage gets the remaining time as the backend's
+    ``max_cpu_time``.
     """
     t_start = cpu_seconds()
 
