@@ -68,7 +68,9 @@ methods impose contact at the new configuration. With the seed's contact at x_n
 (``euler_contact="start"``: ``a_s(q_n, F_n; ...)`` with the friction's lever arms at q_{n+1},
 rows at x_n) the force of a step is checked only where the step starts, so the optimiser
 kicks the slider with a standing pusher; such plans are still the better start for
-collocation (docs/modelling.md).
+collocation (docs/modelling.md). With ``substitute_next_state`` the rows of step n are
+written at the dynamics' right-hand side ``F(x_n, u_n)`` instead of at the variable x_{n+1}
+(the stage form FATROP reads, with ``layout="stages"``; docs/modelling.md).
 
 Hermite-Simpson collocation, separated form, on intervals of lengths ``h_n`` (``mesh``;
 default N equal ones). Knots n = 0..N carry states x_n, controls u_n and forces F_n; the
