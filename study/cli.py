@@ -7,7 +7,7 @@
     pushstudy study CONFIG.toml [--out DIR] [--workers N] [--dask ADDRESS|local] [--shard K/M]
                                 [--rerun-failed] [--rerun-timeouts] [--quiet] [--no-report]
     pushstudy report RESULTS_DIR        tables, figures and REPORT.md from a study's records
-    pushstudy execute PLAN_DIR [--controller open-loop] [--perturb KEY=VALUE ...] [--trials K]
+    pushstudy execute PLAN_DIR [--controller open-loop|tvlqr] [--perturb KEY=VALUE ...] [--trials K]
                                [--seed S] [--out DIR] [--tol-pos M] [--tol-theta RAD]
                                         run a solve's plan in Drake's simulator
 
@@ -79,7 +79,11 @@ def _parser() -> argparse.ArgumentParser:
     rp.add_argument("results", type=Path)
     ex = sub.add_parser("execute", help="run a plan (a `pushstudy solve` folder) in Drake's simulator")
     ex.add_argument("plan", type=Path, help="folder written by `pushstudy solve` (result.json, trajectory.csv)")
-    ex.add_argument("--controller", default="open-loop", help="open-loop (replay the planned pusher motion)")
+    ex.add_argument(
+        "--controller",
+        default="open-loop",
+        help="open-loop (replay the planned pusher motion) or tvlqr (time-varying LQR about the plan)",
+    )
     ex.add_argument(
         "--perturb",
         action="append",
@@ -112,6 +116,8 @@ def _cmd_execute(args: argparse.Namespace) -> int:
         scenario = Scenario.from_dict(doc["scenario"])
         frame = pd.read_csv(plan / "trajectory.csv")
         rows = {c: frame[c].to_numpy(float) for c in ("t", "x_s", "y_s", "theta_s", "x_p", "y_p", "vx_p", "vy_p")}
+        # the plan's other columns (the slider's velocities, u, the forces; may be empty) for feedback
+        extra = {c: pd.to_numeric(frame[c], errors="coerce").to_numpy(float) for c in frame.columns if c != "point"}
     except FileNotFoundError as exc:
         name = Path(exc.filename or "result.json").name
         raise UsageError(f"PLAN_DIR: {plan} has no {name} (give a folder written by `pushstudy solve`)") from None
@@ -121,6 +127,7 @@ def _cmd_execute(args: argparse.Namespace) -> int:
         raise UsageError(f"PLAN_DIR: {plan} is not a readable plan ({type(exc).__name__}: {exc})") from None
     if not all(np.all(np.isfinite(v)) for v in rows.values()):
         raise UsageError(f"PLAN_DIR: {plan}/trajectory.csv has empty or non-finite pusher or slider entries")
+    rows = extra | rows
     if doc.get("success") is not True:
         raise UsageError(
             f"PLAN_DIR: the plan in {plan} did not validate (result.json success is not true); execute a valid plan"

@@ -17,7 +17,9 @@ inertia and friction coefficients, and the pusher's commanded motion:
 
 Controller ``open-loop``: the commanded pusher motion is the plan's, a cubic Hermite
 through the pusher positions and velocities of the plan's rows (knots, and midpoints
-with collocation). Success: the slider's final pose is within ``tol_pos`` (m) and
+with collocation). Controller ``tvlqr`` (:mod:`study.control`): the same curve with the
+sphere's centre a radius out from the plan's pusher point, plus the time-varying LQR
+correction computed from the measured state at its control period. Success: the slider's final pose is within ``tol_pos`` (m) and
 ``tol_theta`` (rad) of the plan's final pose, and the pusher never penetrates the slider
 deeper than ``PENETRATION_TOL``.
 """
@@ -41,8 +43,10 @@ PUSHER_RADIUS = 2e-3  # m
 PUSHER_MASS = 0.05  # kg per prismatic stage
 PUSHER_GAINS = (1e5, 6e2)  # N/m, N s/m: the pusher's PD tracking of the commanded motion
 PENETRATION_TOL = 1e-3  # m
+FORCE_ON = 1e-2  # N: a planned normal force above this marks the side in contact
 SETTLE = 0.2  # s of simulation after the plan's horizon, pusher held at its last position
 LOG_STEP = 0.005  # s between logged states (contact depth and tracking are sampled there)
+CONTROLLERS = ("open-loop", "tvlqr")
 
 
 @dataclass(frozen=True)
@@ -55,8 +59,8 @@ class Execution:
 
     def __post_init__(self) -> None:
         check_field_types(self, "execution")
-        if self.controller != "open-loop":
-            raise ValueError(f"execution.controller: {self.controller!r} is not one of open-loop")
+        if self.controller not in CONTROLLERS:
+            raise ValueError(f"execution.controller: {self.controller!r} is not one of {', '.join(CONTROLLERS)}")
         for name in ("tol_pos", "tol_theta"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"execution.{name}: must be > 0, got {getattr(self, name)!r}")
@@ -174,10 +178,12 @@ NOMINAL = {
 }
 
 
-def build(scenario: Scenario, commanded=None, world: dict[str, Any] | None = None):
+def build(scenario: Scenario, commanded=None, world: dict[str, Any] | None = None, offset_input: bool = False):
     """The Drake diagram: plant, scene graph and the pusher's commanded motion ``commanded``
     (a Drake trajectory of the pusher position, m; its derivative is the commanded
-    velocity), or, when None, an exported desired-state input [x, y, vx, vy]. ``world``
+    velocity), or, when None, an exported desired-state input [x, y, vx, vy]. With
+    ``offset_input`` the desired state is ``commanded`` plus an exported input
+    ``pusher_offset`` [dx, dy, dvx, dvy] (a feedback controller's correction). ``world``
     holds a trial's scale factors and centre-of-mass offset (:meth:`Perturbation.draw`).
     Returns (diagram, plant, slider body, pusher joints, z of the slider's centre)."""
     from pydrake.geometry import Box, Convex, Sphere
@@ -189,7 +195,7 @@ def build(scenario: Scenario, commanded=None, world: dict[str, Any] | None = Non
     )
     from pydrake.multibody.tree import PdControllerGains, PrismaticJoint, SpatialInertia, UnitInertia
     from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import TrajectorySource
+    from pydrake.systems.primitives import Adder, TrajectorySource
 
     builder = DiagramBuilder()
     plant, scene = AddMultibodyPlant(
@@ -239,23 +245,109 @@ def build(scenario: Scenario, commanded=None, world: dict[str, Any] | None = Non
         builder.ExportInput(desired, "pusher_desired_state")
     else:
         source = builder.AddSystem(TrajectorySource(commanded, output_derivative_order=1))
-        builder.Connect(source.get_output_port(), desired)
+        if offset_input:
+            adder = builder.AddSystem(Adder(2, 4))
+            builder.Connect(source.get_output_port(), adder.get_input_port(0))
+            builder.ExportInput(adder.get_input_port(1), "pusher_offset")
+            builder.Connect(adder.get_output_port(), desired)
+        else:
+            builder.Connect(source.get_output_port(), desired)
     diagram = builder.Build()
     return diagram, plant, slider, (jx, jy), z0
 
 
-def _commanded(rows: dict[str, np.ndarray]):
+def closest_boundary_point(vertices: np.ndarray, point: np.ndarray) -> tuple[np.ndarray, float]:
+    """The point of a polygon's boundary closest to ``point`` (same frame) and its distance (m)."""
+    V = np.asarray(vertices, float)
+    best, dist = point, np.inf
+    for k in range(len(V)):
+        a, e = V[k], V[(k + 1) % len(V)] - V[k]
+        q = a + np.clip((point - a) @ e / (e @ e), 0.0, 1.0) * e
+        d = float(np.linalg.norm(point - q))
+        if d < dist:
+            best, dist = q, d
+    return best, dist
+
+
+def _contact_normals(scenario: Scenario, rows: dict[str, np.ndarray]) -> np.ndarray:
+    """2 x R world directions in which the sphere's centre sits from the plan's pusher point:
+    where the plan pushes, the normals of the sides weighted by their planned normal forces
+    (a corner push takes the force-weighted bisector); elsewhere the direction from the
+    boundary to the point, or, for a point on the boundary without force, the direction of
+    the nearest row in time that has one."""
+    from problems import geometry as geo
+
+    V = np.asarray(scenario.vertices, float)
+    tangents, normals, _ = geo.side_frames(V)
+    n_rows = len(rows["t"])
+
+    def forces(prefix: str) -> np.ndarray:  # rows x sides, 0 where the plan has no value
+        cols = [f"{prefix}{k}" for k in range(len(V))]
+        if not all(c in rows for c in cols):
+            return np.zeros((n_rows, len(V)))
+        return np.column_stack([np.nan_to_num(np.asarray(rows[c], float)) for c in cols])
+
+    fn, ft = forces("fn_"), forces("ft_")
+    body = np.full((n_rows, 2), np.nan)
+    for j in range(n_rows):
+        th = rows["theta_s"][j]
+        R = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+        pb = R.T @ np.array([rows["x_p"][j] - rows["x_s"][j], rows["y_p"][j] - rows["y_s"][j]])
+        on = fn[j] > FORCE_ON
+        if on.sum() == 1:  # a side: the centre sits on its normal
+            body[j] = normals[int(np.argmax(fn[j]))]
+        elif on.sum() > 1:  # a corner: the centre sits opposite the planned force on the slider
+            body[j] = fn[j] @ normals - ft[j] @ tangents
+        else:
+            q, d = closest_boundary_point(V, pb)
+            if d > 1e-6:
+                body[j] = pb - q
+    pushed = np.flatnonzero(np.isfinite(body[:, 0]))
+    out = np.zeros((2, n_rows))
+    for j in range(n_rows):
+        b = body[j] if np.isfinite(body[j, 0]) else body[pushed[np.argmin(np.abs(rows["t"][pushed] - rows["t"][j]))]]
+        th = rows["theta_s"][j]
+        R = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+        out[:, j] = R @ (b / np.linalg.norm(b))
+    return out
+
+
+def _commanded(rows: dict[str, np.ndarray], scenario: Scenario | None = None):
     """Cubic Hermite through the plan's pusher positions and velocities, then held at the last
-    position for ``SETTLE`` s."""
+    position for ``SETTLE`` s. With ``scenario`` (the ``tvlqr`` controller's base command) the
+    plan's pusher point becomes the sphere's surface point: the centre sits a radius out along
+    :func:`_contact_normals`."""
     from pydrake.trajectories import PiecewisePolynomial
 
     t = np.asarray(rows["t"], float)
     p = np.vstack([rows["x_p"], rows["y_p"]])
     v = np.vstack([rows["vx_p"], rows["vy_p"]])
+    if scenario is not None:
+        p = p + PUSHER_RADIUS * _contact_normals(scenario, rows)
     t = np.r_[t, t[-1] + SETTLE]
     p = np.c_[p, p[:, -1]]
     v = np.c_[v, np.zeros(2)]
     return PiecewisePolynomial.CubicHermite(t, p, v)
+
+
+def _measure(plant, pctx, slider, joints) -> np.ndarray:
+    """The state a controller sees: [x, y, theta, x_p, y_p, vx, vy, omega, vx_p, vy_p], the
+    pusher's entries those of the sphere's centre."""
+    from pydrake.math import RollPitchYaw
+
+    pose = plant.EvalBodyPoseInWorld(pctx, slider)
+    vel = plant.EvalBodySpatialVelocityInWorld(pctx, slider)
+    jx, jy = joints
+    return np.r_[
+        pose.translation()[:2],
+        RollPitchYaw(pose.rotation()).yaw_angle(),
+        jx.get_translation(pctx),
+        jy.get_translation(pctx),
+        vel.translational()[:2],
+        vel.rotational()[2],
+        jx.get_translation_rate(pctx),
+        jy.get_translation_rate(pctx),
+    ]
 
 
 def simulate(
@@ -264,17 +356,23 @@ def simulate(
     execution: Execution | None = None,
     world: dict[str, Any] | None = None,
 ) -> Outcome:
-    """Run the plan's pusher motion (``rows``: columns t, x_p, y_p, vx_p, vy_p and the plan's
-    slider pose x_s, y_s, theta_s, as in ``trajectory.csv``) open loop, in the nominal world
-    or in one trial's ``world`` (:meth:`Perturbation.draw`)."""
+    """Run the plan (``rows``: the columns of ``trajectory.csv``) in the nominal world or in one
+    trial's ``world`` (:meth:`Perturbation.draw`): ``open-loop`` replays the plan's pusher
+    motion; ``tvlqr`` (:class:`study.control.TVLQR`) corrects the command from the measured
+    state at its control period."""
     from pydrake.math import RigidTransform, RollPitchYaw
     from pydrake.systems.analysis import Simulator
 
     ex = execution or Execution()
     t0 = time.perf_counter()
-    path = _commanded(rows)
+    controller = None
+    if ex.controller == "tvlqr":
+        from study.control import TVLQR
+
+        controller = TVLQR(scenario, rows)
+    path = _commanded(rows, scenario if controller is not None else None)
     w = NOMINAL | (world or {})
-    diagram, plant, slider, (jx, jy), z0 = build(scenario, path, w)
+    diagram, plant, slider, (jx, jy), z0 = build(scenario, path, w, offset_input=controller is not None)
     start = np.asarray(scenario.start, float) + np.asarray(w["pose_offset"], float)
     sim = Simulator(diagram)
     ctx = sim.get_mutable_context()
@@ -285,12 +383,26 @@ def simulate(
     jy.set_translation(pctx, p0[1])
     log, tracking, penetration = [], 0.0, 0.0
     end = path.end_time()
+    if controller is not None:
+        offset = diagram.GetInputPort("pusher_offset")
+        offset.FixValue(ctx, np.zeros(4))
+        period, n_control = controller.tracking.period, 0
     for t in np.arange(1, int(round(end / LOG_STEP)) + 1) * LOG_STEP:
-        sim.AdvanceTo(float(t))
+        if controller is not None:
+            while n_control * period < t - 1e-9:  # the control instants before this log time
+                t_control = max(n_control * period, ctx.get_time())
+                sim.AdvanceTo(t_control)
+                controller.step(
+                    t_control, controller.contact_point(_measure(plant, pctx, slider, (jx, jy)), PUSHER_RADIUS)
+                )
+                offset.FixValue(ctx, np.r_[controller.dp, controller.dv])
+                n_control += 1
+        sim.AdvanceTo(max(float(t), ctx.get_time()))
         pose = plant.EvalBodyPoseInWorld(pctx, slider)
         theta = RollPitchYaw(pose.rotation()).yaw_angle()
         q = np.array([jx.get_translation(pctx), jy.get_translation(pctx)])
-        tracking = max(tracking, float(np.linalg.norm(q - path.value(float(t)).ravel())))
+        command = path.value(float(t)).ravel() + (controller.dp if controller is not None else 0.0)
+        tracking = max(tracking, float(np.linalg.norm(q - command)))
         contacts = plant.get_contact_results_output_port().Eval(pctx)
         for k in range(contacts.num_point_pair_contacts()):
             info = contacts.point_pair_contact_info(k)
@@ -313,6 +425,7 @@ def simulate(
         max_tracking_error=tracking,
         wall_time=time.perf_counter() - t0,
         controller=ex.controller,
+        effort=float(controller.effort) if controller is not None else 0.0,
         settings=asdict(ex)
         | {"world": w}
         | {

@@ -125,6 +125,18 @@ def rotate_plan(tmp_path_factory):
 
 
 @pytest.mark.slow
+def test_tvlqr_executes_the_rotate_plan_within_tolerance_and_acts(rotate_plan, tmp_path):
+    # Oracle: Drake. The feedback runs on the measured state and its correction is non-zero
+    r = run("execute", str(rotate_plan), "--controller", "tvlqr", "--out", str(tmp_path / "tv"))
+    assert r.returncode == 0, r.stdout + r.stderr
+    doc = json.loads((tmp_path / "tv" / "execution.json").read_text())
+    (o,) = doc["outcomes"]
+    assert doc["controller"] == o["controller"] == "tvlqr"
+    assert o["success"] and o["error_pos"] < 5e-3 and o["max_penetration"] < 1e-3, o
+    assert o["effort"] > 1e-4  # m^2/s^3: the correction integral; 0 would be open loop
+
+
+@pytest.mark.slow
 def test_a_faithful_plan_executes_open_loop_within_tolerance(rotate_plan):
     r = run("execute", str(rotate_plan))
     assert r.returncode == 0, r.stdout + r.stderr
