@@ -414,9 +414,102 @@ def fatrop_section(knots=FATROP_KNOTS) -> list[str]:
     return lines
 
 
+EXECUTION_PLANS = (("seed", "collocation", "seed"), ("rotate", "collocation", "complementarity"))
+EXECUTION_SIZES = (0.0, 0.5, 1.0)  # multiples of the base perturbation below
+EXECUTION_TRIALS = 20
+
+
+def _plan_rows(scenario: str, transcription: str, friction: str):
+    """A plan solved by Ipopt and its ``trajectory.csv`` columns (through the CLI's writer)."""
+    import tempfile
+
+    import pandas as pd
+
+    from study.api import solve
+    from study.outputs import write_outputs
+
+    rec = solve(scenario, solver="ipopt", transcription=transcription, friction=friction, time_limit=600)
+    with tempfile.TemporaryDirectory() as tmp:
+        write_outputs(rec, Path(tmp) / "plan", figure=False)
+        frame = pd.read_csv(Path(tmp) / "plan" / "trajectory.csv")
+    rows = {c: pd.to_numeric(frame[c], errors="coerce").to_numpy(float) for c in frame.columns if c != "point"}
+    return rec, rows
+
+
+def execution_section(sizes=EXECUTION_SIZES, trials_per_setting: int = EXECUTION_TRIALS) -> list[str]:
+    """Success rate in Drake against perturbation size, per plan and controller: start-pose
+    offsets within +-(5 mm, 5 mm, 5 deg) and friction scaled within 1 +- 0.2, both times the
+    size; the same seeded worlds for every controller."""
+    from study.execute import CONTROLLERS, Execution, Perturbation, trials
+
+    rows_out = []
+    for scenario, transcription, friction in EXECUTION_PLANS:
+        rec, rows = _plan_rows(scenario, transcription, friction)
+        plan = f"{scenario}/{transcription}/{friction}"
+        if not rec.success:
+            rows_out.append({"plan": plan, "error": "the plan did not validate"})
+            continue
+        sc = rec.mpcc.meta["scenario"]
+        for size in sizes:
+            pert = Perturbation(
+                start=(5e-3 * size, 5e-3 * size, float(np.radians(5.0)) * size),
+                friction=(1 - 0.2 * size, 1 + 0.2 * size),
+            )
+            for controller in CONTROLLERS:
+                count = 1 if size == 0 else trials_per_setting
+                outs = trials(sc, rows, pert, count, seed=0, execution=Execution(controller=controller))
+                rows_out.append(
+                    {
+                        "plan": plan,
+                        "size": size,
+                        "controller": controller,
+                        "trials": count,
+                        "success_rate": sum(o.success for o in outs) / count,
+                        "median_error_mm": 1e3 * float(np.median([o.error_pos for o in outs])),
+                        "median_error_deg": float(np.degrees(np.median([o.error_theta for o in outs]))),
+                        "median_wall_s": float(np.median([o.wall_time for o in outs])),
+                    }
+                )
+                print(rows_out[-1], flush=True)
+    _execution_plot([r for r in rows_out if "size" in r])
+    return [
+        "\n## Execution in Drake against perturbation size\n",
+        "Plans by Ipopt (`study.solve`, 600 CPU s), executed in Drake (`study.execute.trials`, seed 0, the same "
+        "worlds for every controller). Size s: start-pose offsets drawn within ±(5 mm, 5 mm, 5°)·s and both "
+        f"friction coefficients scaled within 1 ± 0.2·s; {trials_per_setting} trials per setting (one at s = 0). "
+        "Success: within 5 mm and 3° of the plan's final pose, without penetration.\n",
+        *_table(rows_out),
+        "",
+        "![success rate against perturbation size](figures/execution_success.png)",
+    ]
+
+
+def _execution_plot(rows: list[dict]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    plans = list(dict.fromkeys(r["plan"] for r in rows))
+    if not plans:
+        return
+    fig, axes = plt.subplots(1, len(plans), figsize=(5 * len(plans), 3.8), squeeze=False)
+    for ax, plan in zip(axes[0], plans, strict=True):
+        for controller in dict.fromkeys(r["controller"] for r in rows):
+            pts = [(r["size"], r["success_rate"]) for r in rows if r["plan"] == plan and r["controller"] == controller]
+            ax.plot(*zip(*pts, strict=True), "o-", label=controller)
+        ax.set(xlabel="perturbation size s", ylabel="success rate", title=plan, ylim=(-0.05, 1.05))
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    Path("results/figures").mkdir(parents=True, exist_ok=True)
+    fig.savefig("results/figures/execution_success.png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+
 SECTIONS = {
     "ipopt": ipopt_section,
     "fatrop": fatrop_section,
+    "execution": execution_section,
     "fidelity": fidelity_section,
     "slsqp": slsqp_section,
     "sqp": sqp_section,
@@ -476,6 +569,7 @@ def main(argv: list[str] | None = None) -> int:
         lines += slsqp_section()
         lines += sqp_section()
         lines += fatrop_section()
+        lines += execution_section()
     BENCH_FILE.parent.mkdir(exist_ok=True)
     atomic_write(BENCH_FILE, ("\n".join(lines).rstrip("\n") + "\n").encode())
     print("\n".join(lines))
