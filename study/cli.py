@@ -128,6 +128,13 @@ def _cmd_execute(args: argparse.Namespace) -> int:
     if not all(np.all(np.isfinite(v)) for v in rows.values()):
         raise UsageError(f"PLAN_DIR: {plan}/trajectory.csv has empty or non-finite pusher or slider entries")
     rows = extra | rows
+    feedback = ("vx_s", "vy_s", "omega_s", "ux", "uy", "fn_0", "ft_0")
+    missing = [c for c in feedback if c not in rows]
+    if args.controller == "tvlqr" and missing:
+        raise UsageError(
+            f"PLAN_DIR: {plan}/trajectory.csv has no {', '.join(missing)} column(s), which --controller tvlqr "
+            "linearises about; give a folder written by `pushstudy solve`"
+        )
     if doc.get("success") is not True:
         raise UsageError(
             f"PLAN_DIR: the plan in {plan} did not validate (result.json success is not true); execute a valid plan"

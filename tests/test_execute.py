@@ -217,6 +217,17 @@ def test_bad_execute_input_is_exit_2_and_writes_nothing(tmp_path, rotate_plan):
     r = run("execute", str(bad))
     assert r.returncode == 2 and "did not validate" in r.stderr
     assert sorted((p.name, p.stat().st_mtime_ns) for p in bad.iterdir()) == listing
+    # a plan without the columns the feedback linearises about is refused for tvlqr only
+    import pandas as pd
+
+    thin = tmp_path / "thin"
+    shutil.copytree(rotate_plan, thin)
+    frame = pd.read_csv(thin / "trajectory.csv")
+    frame.drop(columns=["ux", "uy"]).to_csv(thin / "trajectory.csv", index=False)
+    listing = sorted((p.name, p.stat().st_mtime_ns) for p in thin.iterdir())
+    r = run("execute", str(thin), "--controller", "tvlqr")
+    assert r.returncode == 2 and "no ux, uy column" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert sorted((p.name, p.stat().st_mtime_ns) for p in thin.iterdir()) == listing
 
 
 @pytest.mark.slow
