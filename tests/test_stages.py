@@ -78,11 +78,12 @@ def test_collocation_has_no_stage_layout():
 def test_the_rows_at_x_next_do_not_make_a_stage_form():
     with pytest.raises(ValueError, match="substitute_next_state"):
         build_pushing(load_scenario("seed"), layout="stages")
-    with pytest.raises(ValueError, match=r"row \d+ \((friction|contact)\[0\]\)"):  # caught by the row check too
-        from problems.pushing import transcription
+    # the row check catches it too, naming a step-0 row written at x_1
+    from problems.pushing import transcription
 
-        m = build_pushing(load_scenario("seed").with_(knots=3))
-        order, stages = variable_order(*transcription._stage_and_state(m))
+    m = build_pushing(load_scenario("seed").with_(knots=3))
+    order, stages = variable_order(*transcription._stage_and_state(m))
+    with pytest.raises(ValueError, match=r"row \d+ \((friction|contact)\[0\]\)"):
         row_order(m.g, m.x[order.tolist()], stages, m.meta["row_labels"])
 
 

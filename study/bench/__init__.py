@@ -420,20 +420,13 @@ EXECUTION_TRIALS = 20
 
 
 def _plan_rows(scenario: str, transcription: str, friction: str):
-    """A plan solved by Ipopt and its ``trajectory.csv`` columns (through the CLI's writer)."""
-    import tempfile
-
-    import pandas as pd
-
+    """A plan solved by Ipopt and its ``trajectory.csv`` columns (:func:`study.outputs.trajectory_frame`)."""
     from study.api import solve
-    from study.outputs import write_outputs
+    from study.outputs import trajectory_frame
 
     rec = solve(scenario, solver="ipopt", transcription=transcription, friction=friction, time_limit=600)
-    with tempfile.TemporaryDirectory() as tmp:
-        write_outputs(rec, Path(tmp) / "plan", figure=False)
-        frame = pd.read_csv(Path(tmp) / "plan" / "trajectory.csv")
-    rows = {c: pd.to_numeric(frame[c], errors="coerce").to_numpy(float) for c in frame.columns if c != "point"}
-    return rec, rows
+    frame = trajectory_frame(rec).drop(columns="point")
+    return rec, {c: frame[c].to_numpy(float) for c in frame.columns}
 
 
 def execution_section(sizes=EXECUTION_SIZES, trials_per_setting: int = EXECUTION_TRIALS) -> list[str]:
