@@ -7,8 +7,8 @@
     pushstudy study CONFIG.toml [--out DIR] [--workers N] [--dask ADDRESS|local] [--shard K/M]
                                 [--rerun-failed] [--rerun-timeouts] [--quiet] [--no-report]
     pushstudy report RESULTS_DIR        tables, figures and REPORT.md from a study's records
-    pushstudy execute PLAN_DIR [--controller open-loop|tvlqr] [--perturb KEY=VALUE ...] [--trials K]
-                               [--seed S] [--out DIR] [--tol-pos M] [--tol-theta RAD]
+    pushstudy execute PLAN_DIR [--controller open-loop|tvlqr|mpc] [--horizon K] [--perturb KEY=VALUE ...]
+                               [--trials K] [--seed S] [--out DIR] [--tol-pos M] [--tol-theta RAD]
                                         run a solve's plan in Drake's simulator
 
 Exit status: 0 the solve validated as success (execute: every trial succeeded), 1 it ran but
@@ -82,8 +82,10 @@ def _parser() -> argparse.ArgumentParser:
     ex.add_argument(
         "--controller",
         default="open-loop",
-        help="open-loop (replay the planned pusher motion) or tvlqr (time-varying LQR about the plan)",
+        help="open-loop (replay the planned pusher motion), tvlqr (time-varying LQR about the plan) or mpc "
+        "(a QP on the plan's linearisation re-solved every 10 ms)",
     )
+    ex.add_argument("--horizon", type=int, default=10, help="mpc: the QP's horizon in knots of 10 ms (default 10)")
     ex.add_argument(
         "--perturb",
         action="append",
@@ -130,10 +132,10 @@ def _cmd_execute(args: argparse.Namespace) -> int:
     rows = extra | rows
     feedback = ("vx_s", "vy_s", "omega_s", "ux", "uy", "fn_0", "ft_0")
     missing = [c for c in feedback if c not in rows]
-    if args.controller == "tvlqr" and missing:
+    if args.controller in ("tvlqr", "mpc") and missing:
         raise UsageError(
-            f"PLAN_DIR: {plan}/trajectory.csv has no {', '.join(missing)} column(s), which --controller tvlqr "
-            "linearises about; give a folder written by `pushstudy solve`"
+            f"PLAN_DIR: {plan}/trajectory.csv has no {', '.join(missing)} column(s), which --controller "
+            f"{args.controller} linearises about; give a folder written by `pushstudy solve`"
         )
     if doc.get("success") is not True:
         raise UsageError(
@@ -142,6 +144,7 @@ def _cmd_execute(args: argparse.Namespace) -> int:
     try:
         execution = Execution(
             controller=args.controller,
+            horizon=args.horizon,
             tol_pos=args.tol_pos,
             tol_theta=Execution().tol_theta if args.tol_theta is None else args.tol_theta,
         )
@@ -164,9 +167,21 @@ def _cmd_execute(args: argparse.Namespace) -> int:
         {k: v for k, v in vars(o).items() if k not in ("trajectory", "settings")} | {"world": o.settings["world"]}
         for o in outcomes
     ]
+    steps = np.concatenate([o.solve_times for o in outcomes])
+    solve_stats = (
+        {
+            "median_s": float(np.median(steps)),
+            "p95_s": float(np.percentile(steps, 95)),
+            "steps": int(steps.size),
+            "fallbacks": int(sum(o.fallbacks for o in outcomes)),
+        }
+        if steps.size
+        else None
+    )
     doc = {
         "plan": str(plan),
         "controller": execution.controller,
+        "solve_time": solve_stats,
         "trials": args.trials,
         "success_rate": ok / len(outcomes),
         "seed": args.seed,
@@ -186,6 +201,9 @@ def _cmd_execute(args: argparse.Namespace) -> int:
                 "max_penetration_m": o.max_penetration,
                 "max_tracking_error_m": o.max_tracking_error,
                 "effort": o.effort,
+                "solve_time_median_s": float(np.median(o.solve_times)) if o.solve_times else np.nan,
+                "solve_time_p95_s": float(np.percentile(o.solve_times, 95)) if o.solve_times else np.nan,
+                "fallbacks": o.fallbacks,
                 "x": o.final_pose[0],
                 "y": o.final_pose[1],
                 "theta": o.final_pose[2],

@@ -157,7 +157,7 @@ class TVLQR:
         self._model = dyn.model
         T = self.t_plan[-1]
         self.times = np.arange(0.0, T - 1e-12, tr.period)  # control instants
-        A_d, B_d = [], []
+        self.A_d, self.B_d = [], []  # the discretised linear model per control instant
         nx, nu = 10, 2
         for t in self.times:
             x, u, mode = self.plan_at(t)
@@ -165,10 +165,10 @@ class TVLQR:
             M = np.zeros((nx + nu, nx + nu))
             M[:nx, :nx], M[:nx, nx:] = A, B
             E = expm(M * tr.period)
-            A_d.append(E[:nx, :nx])
-            B_d.append(E[:nx, nx:])
+            self.A_d.append(E[:nx, :nx])
+            self.B_d.append(E[:nx, nx:])
         Q = tr.Q()
-        self.K, _ = tvlqr_gains(A_d, B_d, Q, tr.r * np.eye(nu), tr.final_factor * Q)
+        self.K, self.P = tvlqr_gains(self.A_d, self.B_d, Q, tr.r * np.eye(nu), tr.final_factor * Q)
         self.reset()
 
     def reset(self) -> None:

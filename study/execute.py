@@ -19,7 +19,8 @@ Controller ``open-loop``: the commanded pusher motion is the plan's, a cubic Her
 through the pusher positions and velocities of the plan's rows (knots, and midpoints
 with collocation). Controller ``tvlqr`` (:mod:`study.control`): the same curve with the
 sphere's centre a radius out from the plan's pusher point, plus the time-varying LQR
-correction computed from the measured state at its control period. Success: the slider's final pose is within ``tol_pos`` (m) and
+correction computed from the measured state at its control period. Controller ``mpc``
+(:mod:`study.mpc`): the same, the correction a receding-horizon QP's first move. Success: the slider's final pose is within ``tol_pos`` (m) and
 ``tol_theta`` (rad) of the plan's final pose, and the pusher never penetrates the slider
 deeper than ``PENETRATION_TOL``.
 """
@@ -46,16 +47,18 @@ PENETRATION_TOL = 1e-3  # m
 FORCE_ON = 1e-2  # N: a planned normal force above this marks the side in contact
 SETTLE = 0.2  # s of simulation after the plan's horizon, pusher held at its last position
 LOG_STEP = 0.005  # s between logged states (contact depth and tracking are sampled there)
-CONTROLLERS = ("open-loop", "tvlqr")
+CONTROLLERS = ("open-loop", "tvlqr", "mpc")
 
 
 @dataclass(frozen=True)
 class Execution:
-    """Execution tolerances (default 5 mm and 3 degrees) and the controller."""
+    """Execution tolerances (default 5 mm and 3 degrees), the controller and, for ``mpc``,
+    its horizon in knots (:class:`study.mpc.MPCSettings`)."""
 
     controller: str = "open-loop"
     tol_pos: float = 5e-3  # m
     tol_theta: float = float(np.radians(3.0))  # rad
+    horizon: int = 10
 
     def __post_init__(self) -> None:
         check_field_types(self, "execution")
@@ -64,6 +67,8 @@ class Execution:
         for name in ("tol_pos", "tol_theta"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"execution.{name}: must be > 0, got {getattr(self, name)!r}")
+        if self.horizon < 1:
+            raise ValueError(f"execution.horizon: a number of knots >= 1, got {self.horizon!r}")
 
 
 @dataclass
@@ -80,6 +85,8 @@ class Outcome:
     wall_time: float  # s
     controller: str = "open-loop"
     effort: float = 0.0  # m^2/s^3: integral of |u - u_plan|^2 dt, what feedback added (0 open loop)
+    solve_times: list[float] = field(default_factory=list)  # s per control step (mpc)
+    fallbacks: int = 0  # mpc steps whose QP failed and that applied the previous solution
     settings: dict[str, Any] = field(default_factory=dict)
     trajectory: np.ndarray | None = field(default=None, repr=False)  # rows t, x, y, theta, x_p, y_p
 
@@ -358,8 +365,8 @@ def simulate(
 ) -> Outcome:
     """Run the plan (``rows``: the columns of ``trajectory.csv``) in the nominal world or in one
     trial's ``world`` (:meth:`Perturbation.draw`): ``open-loop`` replays the plan's pusher
-    motion; ``tvlqr`` (:class:`study.control.TVLQR`) corrects the command from the measured
-    state at its control period."""
+    motion; ``tvlqr`` (:class:`study.control.TVLQR`) and ``mpc`` (:class:`study.mpc.MPC`)
+    correct the command from the measured state at their control period."""
     from pydrake.math import RigidTransform, RollPitchYaw
     from pydrake.systems.analysis import Simulator
 
@@ -370,6 +377,10 @@ def simulate(
         from study.control import TVLQR
 
         controller = TVLQR(scenario, rows)
+    elif ex.controller == "mpc":
+        from study.mpc import MPC, MPCSettings
+
+        controller = MPC(scenario, rows, MPCSettings(horizon=ex.horizon))
     path = _commanded(rows, scenario if controller is not None else None)
     w = NOMINAL | (world or {})
     diagram, plant, slider, (jx, jy), z0 = build(scenario, path, w, offset_input=controller is not None)
@@ -426,6 +437,8 @@ def simulate(
         wall_time=time.perf_counter() - t0,
         controller=ex.controller,
         effort=float(controller.effort) if controller is not None else 0.0,
+        solve_times=list(getattr(controller, "solve_times", [])),
+        fallbacks=int(getattr(controller, "fallbacks", 0)),
         settings=asdict(ex)
         | {"world": w}
         | {

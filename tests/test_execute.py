@@ -136,6 +136,92 @@ def test_tvlqr_executes_the_rotate_plan_within_tolerance_and_acts(rotate_plan, t
     assert o["effort"] > 1e-4  # m^2/s^3: the correction integral; 0 would be open loop
 
 
+def _plan_rows(plan):
+    import pandas as pd
+
+    from problems import Scenario
+
+    doc = json.loads((plan / "result.json").read_text())
+    frame = pd.read_csv(plan / "trajectory.csv")
+    rows = {c: pd.to_numeric(frame[c], errors="coerce").to_numpy(float) for c in frame.columns if c != "point"}
+    return Scenario.from_dict(doc["scenario"]), rows
+
+
+@pytest.mark.slow
+def test_an_mpc_step_from_a_perturbed_state_returns_moves_the_nonlinear_model_follows(rotate_plan):
+    # Oracle: the nonlinear mode dynamics integrated by scipy (not the QP's linear model).
+    from scipy.integrate import solve_ivp
+
+    from study.control import ModeDynamics
+    from study.mpc import MPC, MPCSettings
+
+    scenario, rows = _plan_rows(rotate_plan)
+    mpc = MPC(scenario, rows, MPCSettings(horizon=10))
+    dyn = ModeDynamics(scenario)
+    dt = mpc.tracking.period
+    speeds = [np.hypot(*mpc.plan_at(t)[0][5:7]) for t in mpc.times[:-10]]
+    n = int(np.argmax(speeds))  # mid-push, where the slider moves fastest (near rest the smoothed
+    x_plan, _, mode = mpc.plan_at(mpc.times[n])  # Coulomb friction is far from its linearisation)
+    assert mode == 1  # sticking: the plan pushes here
+    dx0 = np.r_[2e-3, -2e-3, np.radians(2.0), np.zeros(7)]  # the slider 2 mm, 2 mm, 2 deg off
+    moves, seconds = mpc.solve(n, dx0)
+    assert moves is not None and moves.shape == (10, 2) and seconds > 0
+    assert np.all(np.abs(np.array([mpc.plan_at(mpc.times[n + k])[1] for k in range(10)]) + moves)
+                  <= scenario.u_max + 1e-6)  # fmt: skip
+    zero, _ = mpc.solve(n, np.zeros(10))
+    assert np.max(np.abs(zero)) < 1e-6  # on the plan the QP moves nothing
+    assert np.max(np.abs(moves)) > 1e-2  # off the plan it acts
+
+    Q, R, P = mpc.tracking.Q(), mpc.tracking.r, mpc.P[n + 10]
+
+    def cost(du):  # the QP's objective, evaluated along the nonlinear model
+        x, total = x_plan + dx0, 0.0
+        for k in range(10):
+            t = mpc.times[n + k]
+            dx = x - mpc.plan_at(t)[0]
+            total += dx @ Q @ dx + R * du[k] @ du[k]
+            u = mpc.plan_at(t)[1] + du[k]
+            x = solve_ivp(lambda _, y, u=u: dyn.linear(mode, y, u)[0], (0, dt), x, rtol=1e-9, atol=1e-12).y[:, -1]
+        dx = x - mpc.plan_at(mpc.times[n + 10])[0]
+        return total + dx @ P @ dx
+
+    assert cost(moves) < 0.8 * cost(np.zeros((10, 2)))  # the moves bring the true model back
+
+
+@pytest.mark.slow
+def test_a_failed_mpc_solve_applies_the_previous_solutions_move_and_is_counted(rotate_plan, monkeypatch):
+    from study.mpc import MPC
+
+    scenario, rows = _plan_rows(rotate_plan)
+    mpc = MPC(scenario, rows)
+    n = len(mpc.times) // 2
+    x = mpc.plan_at(mpc.times[n])[0] + np.r_[1e-3, 1e-3, 0.02, np.zeros(7)]
+    first = mpc.correction(mpc.times[n], x)
+    planned = mpc._previous[1]
+    assert np.allclose(first, planned[0]) and mpc.fallbacks == 0
+    monkeypatch.setattr(mpc, "solve", lambda n, dx: (None, 1e-3))
+    second = mpc.correction(mpc.times[n + 1], x)
+    assert mpc.fallbacks == 1 and len(mpc.solve_times) == 2
+    assert np.allclose(second, planned[1]) and not np.allclose(second, 0.0)
+    mpc.reset()  # with no previous solution a failed solve applies no correction
+    assert np.allclose(mpc.correction(mpc.times[n], x), 0.0) and mpc.fallbacks == 1
+
+
+@pytest.mark.slow
+def test_mpc_executes_the_rotate_plan_and_records_each_solve(rotate_plan, tmp_path):
+    r = run("execute", str(rotate_plan), "--controller", "mpc", "--horizon", "10", "--out", str(tmp_path / "m"))
+    assert r.returncode == 0, r.stdout + r.stderr
+    doc = json.loads((tmp_path / "m" / "execution.json").read_text())
+    (o,) = doc["outcomes"]
+    assert doc["controller"] == o["controller"] == "mpc"
+    assert o["success"] and o["max_penetration"] < 1e-3, o
+    assert o["effort"] > 1e-4
+    plan_end = json.loads((rotate_plan / "result.json").read_text())["scenario"]["horizon"]  # s
+    assert len(o["solve_times"]) == pytest.approx(plan_end / 0.01, abs=2)  # one QP per 10 ms of the plan
+    assert doc["solve_time"]["steps"] == len(o["solve_times"]) and doc["solve_time"]["fallbacks"] == o["fallbacks"]
+    assert 0 < doc["solve_time"]["median_s"] <= doc["solve_time"]["p95_s"]
+
+
 @pytest.mark.slow
 def test_a_faithful_plan_executes_open_loop_within_tolerance(rotate_plan):
     r = run("execute", str(rotate_plan))
@@ -200,6 +286,7 @@ def test_bad_execute_input_is_exit_2_and_writes_nothing(tmp_path, rotate_plan):
         (["--perturb", "start=-1,0,0"], "--perturb start"),
         (["--perturb", "com=inf"], "--perturb com"),
         (["--controller", "pid"], "--controller"),
+        (["--controller", "mpc", "--horizon", "0"], "--horizon"),
         (["--tol-pos", "0"], "--tol-pos"),
         (["--out", str(tmp_path / "a_file")], "--out"),
     ):
@@ -217,7 +304,7 @@ def test_bad_execute_input_is_exit_2_and_writes_nothing(tmp_path, rotate_plan):
     r = run("execute", str(bad))
     assert r.returncode == 2 and "did not validate" in r.stderr
     assert sorted((p.name, p.stat().st_mtime_ns) for p in bad.iterdir()) == listing
-    # a plan without the columns the feedback linearises about is refused for tvlqr only
+    # a plan without the columns the feedback linearises about is refused for tvlqr and mpc only
     import pandas as pd
 
     thin = tmp_path / "thin"
@@ -225,8 +312,9 @@ def test_bad_execute_input_is_exit_2_and_writes_nothing(tmp_path, rotate_plan):
     frame = pd.read_csv(thin / "trajectory.csv")
     frame.drop(columns=["ux", "uy"]).to_csv(thin / "trajectory.csv", index=False)
     listing = sorted((p.name, p.stat().st_mtime_ns) for p in thin.iterdir())
-    r = run("execute", str(thin), "--controller", "tvlqr")
-    assert r.returncode == 2 and "no ux, uy column" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    for controller in ("tvlqr", "mpc"):
+        r = run("execute", str(thin), "--controller", controller)
+        assert r.returncode == 2 and "no ux, uy column" in r.stderr and "Traceback" not in r.stderr, r.stderr
     assert sorted((p.name, p.stat().st_mtime_ns) for p in thin.iterdir()) == listing
 
 
