@@ -44,7 +44,7 @@ from problems.scenario import MAX_KNOTS
 from study.io import jsonable
 
 CONFIG_DIR = Path(__file__).with_name("configs")
-STUDY_KEYS = {"name", "description", "repetitions", "time_limit", "grid"}
+STUDY_KEYS = {"name", "description", "repetitions", "time_limit", "grid", "execution"}
 GRID_KEYS = {
     "label",
     "scenarios",
@@ -105,6 +105,7 @@ class StudyConfig:
     time_limit: float
     grids: list[dict[str, Any]]
     source: str = ""
+    execution: Any = None  # study.execution_grid.ExecutionGrid, or None: no execution axis
 
 
 def _err(where: str, msg: str) -> StudyConfigError:
@@ -171,7 +172,32 @@ def parse_config(raw: dict[str, Any], source: str = "") -> StudyConfig:
     description = raw.get("description", "")
     if not isinstance(description, str):
         raise _err("description", f"must be a string, got {type(description).__name__}")
-    return StudyConfig(name, description, reps, limit, grids, source)
+    execution = None
+    if "execution" in raw:
+        from study.execution_grid import EXECUTION_KEYS, ExecutionGrid
+
+        table = raw["execution"]
+        if not isinstance(table, dict):
+            raise _err("execution", "must be a table ([execution])")
+        bad = set(table) - EXECUTION_KEYS
+        if bad:
+            raise _err(f"execution.{sorted(bad)[0]}", f"unknown key; [execution] has {sorted(EXECUTION_KEYS)}")
+        try:
+            execution = ExecutionGrid(**table)
+        except ValueError as exc:
+            raise StudyConfigError(str(exc)) from None
+        names = {load_scenario_name(s) for g in grids for s in g["scenarios"]}
+        for i, sc in enumerate(execution.scenarios):
+            if sc not in names:
+                raise _err(f"execution.scenarios[{i}]", f"{sc!r} is not a scenario of any grid ({sorted(names)})")
+    return StudyConfig(name, description, reps, limit, grids, source, execution)
+
+
+def load_scenario_name(s: str) -> str:
+    """The display name of a grid's scenario entry (a shipped name or a TOML path)."""
+    from problems import load_scenario
+
+    return load_scenario(s).name
 
 
 def _check_grid(g: dict[str, Any], where: str) -> None:

@@ -357,30 +357,41 @@ def _measure(plant, pctx, slider, joints) -> np.ndarray:
     ]
 
 
+def make_controller(scenario: Scenario, rows: dict[str, np.ndarray], execution: Execution):
+    """The feedback controller of ``execution`` about the plan ``rows`` (None for open loop).
+    It knows the scenario's nominal model only, never a trial's perturbed world."""
+    if execution.controller == "tvlqr":
+        from study.control import TVLQR
+
+        return TVLQR(scenario, rows)
+    if execution.controller == "mpc":
+        from study.mpc import MPC, MPCSettings
+
+        return MPC(scenario, rows, MPCSettings(horizon=execution.horizon))
+    return None
+
+
 def simulate(
     scenario: Scenario,
     rows: dict[str, np.ndarray],
     execution: Execution | None = None,
     world: dict[str, Any] | None = None,
+    controller=None,
 ) -> Outcome:
     """Run the plan (``rows``: the columns of ``trajectory.csv``) in the nominal world or in one
     trial's ``world`` (:meth:`Perturbation.draw`): ``open-loop`` replays the plan's pusher
     motion; ``tvlqr`` (:class:`study.control.TVLQR`) and ``mpc`` (:class:`study.mpc.MPC`)
-    correct the command from the measured state at their control period."""
+    correct the command from the measured state at their control period. ``controller`` (from
+    :func:`make_controller`, reset here) saves building the same one for every trial."""
     from pydrake.math import RigidTransform, RollPitchYaw
     from pydrake.systems.analysis import Simulator
 
     ex = execution or Execution()
     t0 = time.perf_counter()
-    controller = None
-    if ex.controller == "tvlqr":
-        from study.control import TVLQR
-
-        controller = TVLQR(scenario, rows)
-    elif ex.controller == "mpc":
-        from study.mpc import MPC, MPCSettings
-
-        controller = MPC(scenario, rows, MPCSettings(horizon=ex.horizon))
+    if controller is None:
+        controller = make_controller(scenario, rows, ex)
+    else:
+        controller.reset()
     path = _commanded(rows, scenario if controller is not None else None)
     w = NOMINAL | (world or {})
     diagram, plant, slider, (jx, jy), z0 = build(scenario, path, w, offset_input=controller is not None)
@@ -473,7 +484,8 @@ def trials(
         from tqdm import tqdm
 
         worlds = tqdm(worlds, desc="trials", unit="trial", file=sys.stderr, disable=None)
-    return [simulate(scenario, rows, execution, world) for world in worlds]
+    controller = make_controller(scenario, rows, execution or Execution())  # the same for every world
+    return [simulate(scenario, rows, execution, world, controller) for world in worlds]
 
 
-__all__ = ["Execution", "Outcome", "Perturbation", "build", "simulate", "trials"]
+__all__ = ["Execution", "Outcome", "Perturbation", "build", "make_controller", "simulate", "trials"]

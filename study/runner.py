@@ -133,7 +133,17 @@ def record_of(rec) -> dict[str, Any]:
         "stages": rec.stages,
         "trace": rec.trace,
         "x": rec.x,
+        "plan": _plan_columns(rec) if rec.success else None,
     }
+
+
+def _plan_columns(rec) -> dict[str, list[float]]:
+    """A valid plan's ``trajectory.csv`` columns (:func:`study.outputs.trajectory_frame`), for
+    the study's execution axis."""
+    from study.outputs import trajectory_frame
+
+    frame = trajectory_frame(rec).drop(columns="point")
+    return {c: frame[c].astype(float).tolist() for c in frame.columns}
 
 
 def _child(spec: dict[str, Any], out: str) -> None:
@@ -395,7 +405,18 @@ def run_study(
             _run_local(payload, workers, store, progress)
     finally:
         progress.close()
-    return {"cells": len(specs), "ran": len(work), **progress.counts}
+    counts = {"cells": len(specs), "ran": len(work), **progress.counts}
+    if cfg.execution is not None:
+        from study.config import code_version
+        from study.execution_grid import run_executions
+
+        records = store.records([s.key for s in specs])
+        done = run_executions(records, cfg.execution, out, code_version(), workers=workers, quiet=quiet)
+        counts["executions"] = {k: v for k, v in done.items() if k != "keys"}
+        study_doc = json.loads((Path(out) / "study.json").read_text())
+        study_doc["execution_keys"] = done["keys"]
+        atomic_write(Path(out) / "study.json", json.dumps(jsonable(study_doc), indent=1).encode())
+    return counts
 
 
 if __name__ == "__main__":  # python -m study.runner SPEC.json OUT.json (one isolated run)

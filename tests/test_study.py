@@ -48,6 +48,15 @@ def tiny(**grid) -> dict:
         (tiny(speed=3), "grid[0].speed"),
         ({"name": "has space", "grid": [tiny()["grid"][0]]}, "name"),
         ({**tiny(), "time_limit": -1}, "time_limit"),
+        ({**tiny(), "execution": {"controllers": ["pid"]}}, "execution.controllers[0]"),
+        ({**tiny(), "execution": {"scenarios": ["seed"]}}, "execution.scenarios[0]"),
+        ({**tiny(), "execution": {"trials": 0}}, "execution.trials"),
+        ({**tiny(), "execution": {"sizes": [0, -1]}}, "execution.sizes"),
+        ({**tiny(), "execution": {"start": [0.1, 0.1]}}, "execution.start"),
+        ({**tiny(), "execution": {"friction": 1.5}}, "execution.friction"),
+        ({**tiny(), "execution": {"sizes": [0, 6], "friction": 0.2}}, "execution.sizes"),
+        ({**tiny(), "execution": {"wind": 1}}, "execution.wind"),
+        ({**tiny(), "execution": [1]}, "execution"),
     ],
 )
 def test_bad_configs_name_the_key(raw, where):
@@ -306,3 +315,34 @@ def test_report_is_written_from_records(tmp_path):
         "figures/plan.gif",
     ):
         assert (tmp_path / f).exists(), f
+
+
+# ------------------------------------------------------------------ execution axis
+@pytest.mark.slow
+@pytest.mark.skipif("snopt" in solvers.MISSING, reason="Drake not installed")
+def test_the_execution_axis_runs_each_valid_plan_per_controller_and_size_and_resumes(tmp_path):
+    from study.execution_grid import load_executions
+
+    raw = tiny(scenarios=["rotate"], knots=[10]) | {
+        "execution": {"scenarios": ["rotate"], "controllers": ["open-loop", "tvlqr"], "sizes": [0.0, 1.0], "trials": 2}
+    }
+    cfg = parse_config(raw)
+    out = tmp_path / "s"
+    counts = runner.run_study(cfg, out, workers=2, quiet=True)
+    assert counts["succeeded"] == 1 and counts["executions"] == {"jobs": 4, "ran": 4, "skipped": 0}
+    docs = load_executions(out)
+    assert len(docs) == 4 and not any("error" in d for d in docs)
+    by = {(d["job"]["controller"], d["job"]["size"]): d for d in docs}
+    assert [len(by[c, z]["trials"]) for c in ("open-loop", "tvlqr") for z in (0.0, 1.0)] == [1, 2, 1, 2]
+    # the same seeded worlds for both controllers
+    assert [t["world"] for t in by["open-loop", 1.0]["trials"]] == [t["world"] for t in by["tvlqr", 1.0]["trials"]]
+    assert by["tvlqr", 0.0]["trials"][0]["effort"] > 0 == by["open-loop", 0.0]["trials"][0]["effort"]
+    from study.report import write_report
+
+    text = write_report(out, with_animation=False).read_text()
+    assert "## Execution in Drake" in text and (out / "figures" / "execution_success.png").exists()
+    table = pd.read_csv(out / "execution.csv")
+    assert len(table) == 6 and set(table.controller) == {"open-loop", "tvlqr"}
+    # a second run finds every job done
+    again = runner.run_study(cfg, out, workers=2, quiet=True)
+    assert again["ran"] == 0 and again["executions"]["ran"] == 0

@@ -114,6 +114,71 @@ def _findings(df: pd.DataFrame, by_solver: pd.DataFrame, by_sched: pd.DataFrame)
     return out
 
 
+def _execution(out: Path, study: dict[str, Any], records: list[dict[str, Any]]) -> list[str]:
+    """The execution axis: ``execution.csv`` (one row per trial), ``summary_execution.csv``,
+    the success-rate figure, the seed plan executed open loop, and the report's section."""
+    from types import SimpleNamespace
+
+    from study.execution_grid import load_executions
+
+    keys = study.get("execution_keys")
+    if not keys:
+        return []
+    trials = tables.execution_table(load_executions(out, set(keys)))
+    if trials.empty:
+        return ["## Execution in Drake", "", "No execution job has run (is Drake installed?).", ""]
+    summary = tables.execution_summary(trials)
+    atomic_write(out / "execution.csv", trials.to_csv(index=False).encode())
+    atomic_write(out / "summary_execution.csv", summary.to_csv(index=False).encode())
+    fig = out / "figures"
+    lines = ["## Execution in Drake", ""]
+    grid = study.get("config", {}).get("execution") or {}
+    if grid:
+        lines += [
+            f"Every valid plan of {', '.join(grid['scenarios'])} (one per backend x transcription x friction) run in "
+            f"Drake (`study.execute`) with {', '.join(grid['controllers'])}. Size s: start-pose offsets drawn within "
+            f"±({1e3 * grid['start'][0]:g} mm, {1e3 * grid['start'][1]:g} mm, {np.degrees(grid['start'][2]):.0f}°)·s "
+            f"and both friction coefficients scaled within 1 ± {grid['friction']:g}·s; {grid['trials']} seeded trials "
+            "per size (one at s = 0), the same worlds for every controller. Success: within 5 mm and 3° of the "
+            "plan's final pose without penetration. Cells: success rate.",
+            "",
+        ]
+    lines += [tables.markdown(tables.execution_pivot(summary), floatfmt=".2f")]
+    mpc = summary[summary.controller == "mpc"]
+    if not mpc.empty and mpc.solve_median_ms.notna().any():
+        steps = trials[trials.controller == "mpc"]
+        lines += [
+            f"MPC per-step QP solve time over {int(steps.solve_steps.sum())} steps: median of the trials' medians "
+            f"{steps.solve_median_ms.median():.2f} ms, largest 95th percentile {steps.solve_p95_ms.max():.2f} ms; "
+            f"{int(steps.fallbacks.sum())} failed solves fell back to the previous solution.",
+            "",
+        ]
+    errors = trials[trials.error.fillna("") != ""]
+    if len(errors):
+        lines += [f"{len(errors)} job(s) raised: " + "; ".join(sorted(set(errors.error)))[:500], ""]
+    if _write_png(fig / "execution_success.png", figures.execution_success(summary)):
+        lines += ["![success against size](figures/execution_success.png)", ""]
+    # the seed task's collocation plan by Ipopt, executed open loop in the nominal world
+    by_key = {r["key"]: r for r in records}
+    for d in load_executions(out, set(keys)):
+        j = d["job"]
+        if (j["scenario"], j["solver"], j["transcription"], j["controller"], j["size"]) != (
+            "seed", "ipopt", "collocation", "open-loop", 0.0
+        ) or not d.get("trials"):  # fmt: skip
+            continue
+        t = d["trials"][0]
+        frame = pd.DataFrame(by_key[j["run_key"]]["plan"])
+        done = SimpleNamespace(trajectory=np.asarray(t["trajectory"], float), success=t["success"])
+        name = f"execution_seed_{j['friction']}.png"
+        if _write_png(fig / name, figures.execution(frame, [done], "open-loop")):
+            cap = (
+                f"The seed task's collocation plan (Ipopt, {j['friction']} friction) open loop in Drake, nominal "
+                f"world: {t['error_pos_m'] * 1e3:.1f} mm, {np.degrees(t['error_theta_rad']):.1f}° off the plan."
+            )
+            lines += [f"![{cap}](figures/{name})", "", f"_{cap}_", ""]
+    return lines
+
+
 def write_report(out: Path, with_animation: bool = True) -> Path:
     out = Path(out)
     records = load_records(out)
@@ -204,6 +269,7 @@ def write_report(out: Path, with_animation: bool = True) -> Path:
 
     if _write_png(fig / "sparsity.png", figures.sparsity(load_scenario("seed"))):
         made.append(("sparsity.png", "Constraint-Jacobian sparsity: direct transcription vs single shooting."))
+    execution_lines = _execution(out, study, records)
     # ------------------------------------------------------------ REPORT.md
     env = next((r.get("environment") for r in records if r.get("environment")), {}) or {}
     cfg = study.get("config", {})
@@ -243,6 +309,7 @@ def write_report(out: Path, with_animation: bool = True) -> Path:
     ]
     if not slopes.empty:
         lines += ["## Scaling", "", tables.markdown(slopes)]
+    lines += execution_lines
     lines += ["## Figures", ""]
     for f, cap in made:
         lines += [f"![{cap}](figures/{f})", "", f"_{cap}_", ""]

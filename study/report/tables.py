@@ -183,3 +183,70 @@ def markdown(df: pd.DataFrame, floatfmt: str = ".3g") -> str:
     cols = [str(c) for c in df.columns]
     head = "| " + " | ".join(cols) + " |\n|" + "---|" * len(cols) + "\n"
     return head + "".join("| " + " | ".join(cell(v) for v in r) + " |\n" for r in df.itertuples(index=False))
+
+
+EXECUTION_COLUMNS = ["scenario", "solver", "transcription", "friction", "schedule", "controller", "size"]
+
+
+def execution_table(docs: list[dict[str, Any]]) -> pd.DataFrame:
+    """One row per executed trial of the study's execution axis (``execution/*.json``); a
+    job that raised is one row with its ``error`` and ``success`` False."""
+    rows = []
+    for d in docs:
+        job = d["job"]
+        base = {c: job[c] for c in EXECUTION_COLUMNS} | {"run_key": job["run_key"], "job_key": job["key"]}
+        if "error" in d:
+            rows.append(base | {"trial": 0, "success": False, "error": d["error"]})
+            continue
+        for t in d["trials"]:
+            times = np.asarray(t.get("solve_times_s") or [], float)
+            rows.append(
+                base
+                | {
+                    "trial": t["trial"],
+                    "success": bool(t["success"]),
+                    "error_pos_mm": 1e3 * t["error_pos_m"],
+                    "error_theta_deg": float(np.degrees(t["error_theta_rad"])),
+                    "max_penetration_mm": 1e3 * t["max_penetration_m"],
+                    "effort": t["effort"],
+                    "fallbacks": t["fallbacks"],
+                    "solve_steps": times.size,
+                    "solve_median_ms": 1e3 * float(np.median(times)) if times.size else np.nan,
+                    "solve_p95_ms": 1e3 * float(np.percentile(times, 95)) if times.size else np.nan,
+                    "wall_time_s": t["wall_time_s"],
+                    "error": "",
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+def execution_summary(trials: pd.DataFrame) -> pd.DataFrame:
+    """Per plan x controller x size: trials, success rate, median final errors, and for MPC the
+    per-step solve time's median over the trials' medians and the largest 95th percentile."""
+    if trials.empty:
+        return trials
+    keys = [c for c in EXECUTION_COLUMNS if c != "schedule"]
+    g = trials.groupby(keys, sort=True)
+    out = g.agg(
+        trials=("success", "size"),
+        success_rate=("success", "mean"),
+        median_error_mm=("error_pos_mm", "median"),
+        median_error_deg=("error_theta_deg", "median"),
+        solve_median_ms=("solve_median_ms", "median"),
+        solve_p95_ms=("solve_p95_ms", "max"),
+        fallbacks=("fallbacks", "sum"),
+        errors=("error", lambda e: int((e.fillna("") != "").sum())),
+    ).reset_index()
+    return out
+
+
+def execution_pivot(summary: pd.DataFrame) -> pd.DataFrame:
+    """Success rates with one row per plan and one column per controller and size."""
+    if summary.empty:
+        return summary
+    s = summary.assign(column=[f"{c} s={z:g}" for c, z in zip(summary.controller, summary["size"], strict=True)])
+    order = list(dict.fromkeys(s.sort_values(["controller", "size"]).column))
+    p = s.pivot_table(
+        index=["scenario", "transcription", "friction", "solver"], columns="column", values="success_rate"
+    )
+    return p[[c for c in order if c in p.columns]].reset_index()
