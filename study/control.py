@@ -46,7 +46,7 @@ from problems.fields import check_field_types
 from problems.pushing.friction import SPEED_SMOOTHING
 from problems.pushing.model import SliderModel
 from problems.scenario import Scenario
-from study.execute import closest_boundary_point
+from study.execute import PUSHER_RADIUS, _contact_normals, closest_boundary_point
 from study.lqr import tvlqr_gains
 
 FORCE_ON = 1e-2  # N: a planned normal force above this puts the plan in contact on that side
@@ -169,11 +169,20 @@ class TVLQR:
             self.B_d.append(E[:nx, nx:])
         Q = tr.Q()
         self.K, self.P = tvlqr_gains(self.A_d, self.B_d, Q, tr.r * np.eye(nu), tr.final_factor * Q)
+        # corner pushes: rows where more than one side carries the planned force, the direction of
+        # the sphere's centre from the plan's point (world), and whether the first push is one
+        fn = np.column_stack([np.nan_to_num(np.asarray(rows[f"fn_{k}"], float)) for k in range(dyn.model.M)])
+        self.corner_row = (fn > FORCE_ON).sum(axis=1) > 1
+        self.normals = _contact_normals(scenario, rows)
+        pushing = np.flatnonzero(fn.max(axis=1) > FORCE_ON)
+        self.first_push = self.t_plan[pushing[0]] if len(pushing) else np.inf
+        self.corner_first = bool(len(pushing) and self.corner_row[pushing[0]])
         self.reset()
 
     def reset(self) -> None:
         self.dp = np.zeros(2)  # the command's offset from the plan's pusher path (m, m/s)
         self.dv = np.zeros(2)
+        self._at_corner = False
         self.last_t = 0.0
         self.effort = 0.0  # integral of |u - u_plan|^2 dt (m^2/s^3)
 
@@ -224,7 +233,40 @@ class TVLQR:
         self.dp = self.dp + self.dv * dt + du * dt**2 / 2
         self.dv = self.dv + du * dt
         self.effort += float(du @ du) * dt
+        self._corner(t, np.asarray(x_measured, float))
         return du
+
+    def _corner(self, t: float, x: np.ndarray) -> None:
+        """The corner mode of the command. At a corner the sphere is not pinned across the push
+        direction n, as the sticking model has it: moving across n turns its contact normal
+        (docs/execution.md). So while the plan pushes at a corner the offset keeps the
+        feedback's part along n and follows the measured corner across it; before a first push
+        at a corner the pusher aims at the plan's point on the measured slider; leaving a
+        corner it keeps its place and drops the offset's speed."""
+        row = int(np.clip(np.searchsorted(self.t_plan, t, side="right") - 1, 0, len(self.t_plan) - 1))
+        x_plan = self.plan_at(t)[0]
+        at_corner = bool(self.corner_row[row])
+        if at_corner:
+            n = self.normals[:, row]
+            across = np.array([-n[1], n[0]])
+            self.dp = (self.dp @ n) * n + ((x[3:5] - x_plan[3:5]) @ across) * across
+            self.dv = (self.dv @ n) * n + ((x[8:10] - x_plan[8:10]) @ across) * across
+        elif self._at_corner:
+            self.dv = np.zeros(2)
+        elif self.corner_first and t < self.first_push:
+            th, th_plan = x[2], x_plan[2]
+            on_slider = _rot(th_plan).T @ (x_plan[3:5] - x_plan[0:2])  # the plan's pusher point, body frame
+            normal = self.normals[:, row]
+            self.dp = (
+                x[0:2] + _rot(th) @ on_slider - x_plan[3:5] + PUSHER_RADIUS * (_rot(th - th_plan) @ normal - normal)
+            )
+            self.dv = np.zeros(2)
+        self._at_corner = at_corner
+
+
+def _rot(theta: float) -> np.ndarray:
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([[c, -s], [s, c]])
 
 
 __all__ = ["FORCE_ON", "FREE", "STICK", "ModeDynamics", "TVLQR", "Tracking", "plan_arrays"]

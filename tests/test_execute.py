@@ -222,6 +222,51 @@ def test_mpc_executes_the_rotate_plan_and_records_each_solve(rotate_plan, tmp_pa
     assert 0 < doc["solve_time"]["median_s"] <= doc["solve_time"]["p95_s"]
 
 
+@pytest.fixture(scope="module")
+def corner_plan(tmp_path_factory):
+    """The seed task by collocation (complementarity friction): a push at the square's corner."""
+    out = tmp_path_factory.mktemp("exec") / "seed"
+    r = run("solve", "seed", "--transcription", "collocation", "--friction", "complementarity", "--out", str(out))
+    assert r.returncode == 0, r.stdout + r.stderr
+    return out
+
+
+@pytest.mark.slow
+def test_feedback_keeps_the_corner_push_that_open_loop_loses(corner_plan, tmp_path):
+    # Oracle: Drake. Without the corner mode TVLQR ended 329 mm off on this plan (its sticking
+    # model pins the sphere at the corner, which the simulator does not).
+    errors = {}
+    for controller in ("open-loop", "tvlqr", "mpc"):
+        r = run("execute", str(corner_plan), "--controller", controller, "--out", str(tmp_path / controller))
+        assert r.returncode in (0, 1), r.stdout + r.stderr
+        (o,) = json.loads((tmp_path / controller / "execution.json").read_text())["outcomes"]
+        errors[controller] = (o["error_pos"], np.degrees(o["error_theta"]))
+    assert errors["open-loop"][0] > 0.02, errors
+    for controller in ("tvlqr", "mpc"):
+        assert errors[controller][0] < 5e-3 and errors[controller][1] < 6.0, errors
+
+
+def test_the_corner_mode_keeps_the_push_direction_and_follows_the_corner_across_it():
+    from study.control import TVLQR
+
+    ctl = TVLQR.__new__(TVLQR)  # only the corner mode's data, no plan to linearise
+    ctl.t_plan = np.array([0.0, 1.0])
+    ctl.corner_row = np.array([True, True])
+    n = np.array([-1.0, -1.0]) / np.sqrt(2)  # the sphere sits down-left of the corner
+    ctl.normals = np.c_[n, n]
+    ctl.plan_at = lambda t: (np.zeros(10), np.zeros(2), 1)
+    ctl.reset()
+    ctl.dp, ctl.dv = np.array([3e-3, 1e-3]), np.array([0.02, 0.0])  # the feedback's offset
+    x = np.zeros(10)
+    x[3:5] = [2e-3, -2e-3]  # the measured corner, moved across n
+    x[8:10] = [0.01, -0.01]
+    ctl._corner(0.5, x)
+    across = np.array([1.0, -1.0]) / np.sqrt(2)
+    assert ctl.dp @ n == pytest.approx(np.array([3e-3, 1e-3]) @ n)  # along n: the feedback's
+    assert ctl.dp @ across == pytest.approx(x[3:5] @ across)  # across n: the measured corner's
+    assert ctl.dv @ n == pytest.approx(0.02 * n[0]) and ctl.dv @ across == pytest.approx(x[8:10] @ across)
+
+
 @pytest.mark.slow
 def test_a_faithful_plan_executes_open_loop_within_tolerance(rotate_plan):
     r = run("execute", str(rotate_plan))

@@ -414,9 +414,8 @@ def fatrop_section(knots=FATROP_KNOTS) -> list[str]:
     return lines
 
 
-EXECUTION_PLANS = (("seed", "collocation", "seed"), ("rotate", "collocation", "complementarity"))
-EXECUTION_SIZES = (0.0, 0.5, 1.0)  # multiples of the base perturbation below
-EXECUTION_TRIALS = 20
+EXECUTION_PLAN = ("rotate", "collocation", "complementarity")
+MPC_HORIZONS = (5, 10, 20, 40)  # knots of 10 ms
 
 
 def _plan_rows(scenario: str, transcription: str, friction: str):
@@ -429,74 +428,65 @@ def _plan_rows(scenario: str, transcription: str, friction: str):
     return rec, {c: frame[c].to_numpy(float) for c in frame.columns}
 
 
-def execution_section(sizes=EXECUTION_SIZES, trials_per_setting: int = EXECUTION_TRIALS) -> list[str]:
-    """Success rate in Drake against perturbation size, per plan and controller: start-pose
-    offsets within +-(5 mm, 5 mm, 5 deg) and friction scaled within 1 +- 0.2, both times the
-    size; the same seeded worlds for every controller."""
-    from study.execute import CONTROLLERS, Execution, Perturbation, trials
+def execution_section(horizons=MPC_HORIZONS) -> list[str]:
+    """What a control step costs: the controllers on one plan in Drake's nominal world, with
+    MPC's QP solve time and its whole step (building the QP, solving, the move) per horizon."""
+    import time
 
-    rows_out = []
-    for scenario, transcription, friction in EXECUTION_PLANS:
-        rec, rows = _plan_rows(scenario, transcription, friction)
-        plan = f"{scenario}/{transcription}/{friction}"
-        if not rec.success:
-            rows_out.append({"plan": plan, "error": "the plan did not validate"})
-            continue
-        sc = rec.mpcc.meta["scenario"]
-        for size in sizes:
-            pert = Perturbation(
-                start=(5e-3 * size, 5e-3 * size, float(np.radians(5.0)) * size),
-                friction=(1 - 0.2 * size, 1 + 0.2 * size),
-            )
-            for controller in CONTROLLERS:
-                count = 1 if size == 0 else trials_per_setting
-                outs = trials(sc, rows, pert, count, seed=0, execution=Execution(controller=controller))
-                rows_out.append(
-                    {
-                        "plan": plan,
-                        "size": size,
-                        "controller": controller,
-                        "trials": count,
-                        "success_rate": sum(o.success for o in outs) / count,
-                        "median_error_mm": 1e3 * float(np.median([o.error_pos for o in outs])),
-                        "median_error_deg": float(np.degrees(np.median([o.error_theta for o in outs]))),
-                        "median_wall_s": float(np.median([o.wall_time for o in outs])),
-                    }
-                )
-                print(rows_out[-1], flush=True)
-    _execution_plot([r for r in rows_out if "size" in r])
+    from study.execute import Execution, make_controller, simulate
+
+    rec, rows = _plan_rows(*EXECUTION_PLAN)
+    if not rec.success:
+        return ["\n## Execution: the cost of a control step\n", "The plan did not validate; nothing measured."]
+    sc = rec.mpcc.meta["scenario"]
+    cases = [("open-loop", None), ("tvlqr", None), *(("mpc", h) for h in horizons)]
+    out = []
+    for controller, horizon in cases:
+        ex = Execution(controller=controller, horizon=horizon or 10)
+        t0 = time.perf_counter()
+        ctrl = make_controller(sc, rows, ex)
+        build = time.perf_counter() - t0
+        steps: list[float] = []
+        if ctrl is not None:
+            inner = ctrl.correction
+
+            def timed(t, x, inner=inner, steps=steps):
+                t1 = time.perf_counter()
+                du = inner(t, x)
+                steps.append(time.perf_counter() - t1)
+                return du
+
+            ctrl.correction = timed
+        o = simulate(sc, rows, ex, controller=ctrl)
+        solves = np.asarray(o.solve_times, float)
+        out.append(
+            {
+                "controller": controller + (f" H={horizon}" if horizon else ""),
+                "build_s": build,
+                "trial_wall_s": o.wall_time,
+                "step_median_ms": 1e3 * float(np.median(steps)) if steps else float("nan"),
+                "step_p95_ms": 1e3 * float(np.percentile(steps, 95)) if steps else float("nan"),
+                "qp_median_ms": 1e3 * float(np.median(solves)) if solves.size else float("nan"),
+                "qp_p95_ms": 1e3 * float(np.percentile(solves, 95)) if solves.size else float("nan"),
+                "fallbacks": o.fallbacks,
+                "error_mm": 1e3 * o.error_pos,
+            }
+        )
+        print(out[-1], flush=True)
+    ol = out[0]["trial_wall_s"]
+    mpc10 = next(r for r in out if r["controller"] == "mpc H=10")
     return [
-        "\n## Execution in Drake against perturbation size\n",
-        "Plans by Ipopt (`study.solve`, 600 CPU s), executed in Drake (`study.execute.trials`, seed 0, the same "
-        "worlds for every controller). Size s: start-pose offsets drawn within ±(5 mm, 5 mm, 5°)·s and both "
-        f"friction coefficients scaled within 1 ± 0.2·s; {trials_per_setting} trials per setting (one at s = 0). "
-        "Success: within 5 mm and 3° of the plan's final pose, without penetration.\n",
-        *_table(rows_out),
+        "\n## Execution: the cost of a control step\n",
+        f"The {'/'.join(EXECUTION_PLAN)} plan by Ipopt in Drake's nominal world (`study.execute.simulate`), one run "
+        "per controller in turn. `build_s`: the controller's linearisation and gains; `step`: one control step "
+        "(10 ms of simulated time), for MPC building its QP, solving it and taking the move; `qp`: Clarabel's solve "
+        "alone. Success rates against perturbations are in the study's report (`results/default/REPORT.md`).\n",
+        *_table(out),
         "",
-        "![success rate against perturbation size](figures/execution_success.png)",
+        f"- MPC, 10 knots: the QP solve is {mpc10['qp_median_ms'] / mpc10['step_median_ms']:.2f} of a step (median), "
+        f"the rest is building the QP in Python; a trial takes {mpc10['trial_wall_s'] / ol:.1f}x open loop's wall "
+        f"time, TVLQR {out[1]['trial_wall_s'] / ol:.1f}x.",
     ]
-
-
-def _execution_plot(rows: list[dict]) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    plans = list(dict.fromkeys(r["plan"] for r in rows))
-    if not plans:
-        return
-    fig, axes = plt.subplots(1, len(plans), figsize=(5 * len(plans), 3.8), squeeze=False)
-    for ax, plan in zip(axes[0], plans, strict=True):
-        for controller in dict.fromkeys(r["controller"] for r in rows):
-            pts = [(r["size"], r["success_rate"]) for r in rows if r["plan"] == plan and r["controller"] == controller]
-            ax.plot(*zip(*pts, strict=True), "o-", label=controller)
-        ax.set(xlabel="perturbation size s", ylabel="success rate", title=plan, ylim=(-0.05, 1.05))
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-    Path("results/figures").mkdir(parents=True, exist_ok=True)
-    fig.savefig("results/figures/execution_success.png", dpi=110, bbox_inches="tight")
-    plt.close(fig)
 
 
 SECTIONS = {
