@@ -143,7 +143,7 @@ def _execution(out: Path, study: dict[str, Any], records: list[dict[str, Any]]) 
             "plan's final pose without penetration. Cells: success rate.",
             "",
         ]
-    lines += [tables.markdown(tables.execution_pivot(summary), floatfmt=".2f")]
+    lines += [tables.markdown(tables.execution_pivot(summary, grid.get("controllers")), floatfmt=".2f")]
     mpc = summary[summary.controller == "mpc"]
     if not mpc.empty and mpc.solve_median_ms.notna().any():
         steps = trials[trials.controller == "mpc"]
@@ -156,7 +156,7 @@ def _execution(out: Path, study: dict[str, Any], records: list[dict[str, Any]]) 
     errors = trials[trials.error.fillna("") != ""]
     if len(errors):
         lines += [f"{len(errors)} job(s) raised: " + "; ".join(sorted(set(errors.error)))[:500], ""]
-    if _write_png(fig / "execution_success.png", figures.execution_success(summary)):
+    if _write_png(fig / "execution_success.png", figures.execution_success(summary, grid.get("controllers"))):
         lines += ["![success against size](figures/execution_success.png)", ""]
     # the seed task's collocation plan by Ipopt, executed open loop in the nominal world
     by_key = {r["key"]: r for r in records}

@@ -303,23 +303,31 @@ def execution(frame: pd.DataFrame, outcomes: list, controller: str) -> bytes:
     return _png(fig)
 
 
-def execution_success(summary: pd.DataFrame) -> bytes | None:
+def execution_success(summary: pd.DataFrame, controllers: list[str] | None = None) -> bytes | None:
     """Success rate against perturbation size, one panel per scenario, one line per controller
-    (the mean over that scenario's plans), each plan's own rate faint behind it."""
+    (the mean over that scenario's plans; markers and dashes tell overlapping lines apart),
+    each plan's own rate faint behind it."""
     if summary.empty:
         return None
     scenarios = list(dict.fromkeys(summary.scenario))
+    order = [c for c in (controllers or []) if c in set(summary.controller)]
+    order += sorted(set(summary.controller) - set(order))
     fig, axes = plt.subplots(1, len(scenarios), figsize=(5 * len(scenarios), 3.8), squeeze=False)
-    colours = dict(zip(dict.fromkeys(summary.controller), plt.rcParams["axes.prop_cycle"].by_key()["color"]))
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    styles = [("o", "-"), ("s", "--"), ("^", ":"), ("D", "-.")]
     for ax, sc in zip(axes[0], scenarios, strict=True):
         d = summary[summary.scenario == sc]
-        for controller, dc in d.groupby("controller", sort=False):
+        for i, controller in enumerate(order):
+            dc = d[d.controller == controller]
+            if dc.empty:
+                continue
+            colour, (marker, dash) = colours[i % len(colours)], styles[i % len(styles)]
             for _, plan in dc.groupby(["solver", "transcription", "friction"]):
-                ax.plot(plan["size"], plan.success_rate, "-", color=colours[controller], alpha=0.15, lw=1)
+                ax.plot(plan["size"], plan.success_rate, "-", color=colour, alpha=0.15, lw=1)
             mean = dc.groupby("size").success_rate.mean()
             n = dc.groupby("size").size().max()
-            ax.plot(mean.index, mean.values, "o-", color=colours[controller], label=f"{controller} ({n} plans)")
-        ax.set(xlabel="perturbation size s", ylabel="success rate", title=sc, ylim=(-0.05, 1.05))
+            ax.plot(mean.index, mean.values, marker=marker, ls=dash, color=colour, label=f"{controller} ({n} plans)")
+        ax.set(xlabel="perturbation size s", ylabel="success rate (mean over plans)", title=sc, ylim=(-0.05, 1.05))
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     return _png(fig)

@@ -240,12 +240,15 @@ def execution_summary(trials: pd.DataFrame) -> pd.DataFrame:
     return out
 
 
-def execution_pivot(summary: pd.DataFrame) -> pd.DataFrame:
-    """Success rates with one row per plan and one column per controller and size."""
+def execution_pivot(summary: pd.DataFrame, controllers: list[str] | None = None) -> pd.DataFrame:
+    """Success rates with one row per plan and one column per controller (in the order given,
+    else by name) and size."""
     if summary.empty:
         return summary
     s = summary.assign(column=[f"{c} s={z:g}" for c, z in zip(summary.controller, summary["size"], strict=True)])
-    order = list(dict.fromkeys(s.sort_values(["controller", "size"]).column))
+    rank = {c: i for i, c in enumerate(controllers or sorted(set(summary.controller)))}
+    s = s.assign(rank=s.controller.map(rank).fillna(len(rank)))
+    order = list(dict.fromkeys(s.sort_values(["rank", "controller", "size"]).column))
     p = s.pivot_table(
         index=["scenario", "transcription", "friction", "solver"], columns="column", values="success_rate"
     )
