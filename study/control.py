@@ -23,6 +23,11 @@ Model per mode (the pusher's acceleration u is the input, as in the plan):
   linearisation consistent with the contact constraints (Posa, Kuindersma & Tedrake 2016):
   the constraint manifold of the mode is invariant under the linear model.
 
+At a planned corner push the command has a corner mode (:meth:`TVLQR._corner`): the sphere
+is not pinned across the push direction there, as the sticking model has it, so across that
+direction the command follows the measured corner and only its part along it is the
+feedback's; a first push at a corner is approached in the slider's measured frame.
+
 Table friction is the smoothed Coulomb law ``f_i = -mu_t N_i v_i / sqrt(|v_i|^2 + delta^2)``
 (``SPEED_SMOOTHING``), which a linearisation needs. Along the plan the model is linearised,
 ``A = df/dx``, ``B = df/du``, and discretised over the control period ``dt`` with a zero-order
@@ -46,7 +51,7 @@ from problems.fields import check_field_types
 from problems.pushing.friction import SPEED_SMOOTHING
 from problems.pushing.model import SliderModel
 from problems.scenario import Scenario
-from study.execute import PUSHER_RADIUS, _contact_normals, closest_boundary_point
+from study.execute import PUSHER_RADIUS, closest_boundary_point, contact_normals
 from study.lqr import tvlqr_gains
 
 FORCE_ON = 1e-2  # N: a planned normal force above this puts the plan in contact on that side
@@ -171,9 +176,12 @@ class TVLQR:
         self.K, self.P = tvlqr_gains(self.A_d, self.B_d, Q, tr.r * np.eye(nu), tr.final_factor * Q)
         # corner pushes: rows where more than one side carries the planned force, the direction of
         # the sphere's centre from the plan's point (world), and whether the first push is one
-        fn = np.column_stack([np.nan_to_num(np.asarray(rows[f"fn_{k}"], float)) for k in range(dyn.model.M)])
+        n_rows = len(self.t_plan)
+        fn = np.column_stack(
+            [np.nan_to_num(np.asarray(rows.get(f"fn_{k}", np.zeros(n_rows)), float)) for k in range(dyn.model.M)]
+        )
         self.corner_row = (fn > FORCE_ON).sum(axis=1) > 1
-        self.normals = _contact_normals(scenario, rows)
+        self.normals = contact_normals(scenario, rows)
         pushing = np.flatnonzero(fn.max(axis=1) > FORCE_ON)
         self.first_push = self.t_plan[pushing[0]] if len(pushing) else np.inf
         self.corner_first = bool(len(pushing) and self.corner_row[pushing[0]])

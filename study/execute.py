@@ -20,9 +20,9 @@ through the pusher positions and velocities of the plan's rows (knots, and midpo
 with collocation). Controller ``tvlqr`` (:mod:`study.control`): the same curve with the
 sphere's centre a radius out from the plan's pusher point, plus the time-varying LQR
 correction computed from the measured state at its control period. Controller ``mpc``
-(:mod:`study.mpc`): the same, the correction a receding-horizon QP's first move. Success: the slider's final pose is within ``tol_pos`` (m) and
-``tol_theta`` (rad) of the plan's final pose, and the pusher never penetrates the slider
-deeper than ``PENETRATION_TOL``.
+(:mod:`study.mpc`): the same, the correction a receding-horizon QP's first move. Success:
+the slider's final pose is within ``tol_pos`` (m) and ``tol_theta`` (rad) of the plan's
+final pose, and the pusher never penetrates the slider deeper than ``PENETRATION_TOL``.
 """
 
 from __future__ import annotations
@@ -276,7 +276,7 @@ def closest_boundary_point(vertices: np.ndarray, point: np.ndarray) -> tuple[np.
     return best, dist
 
 
-def _contact_normals(scenario: Scenario, rows: dict[str, np.ndarray]) -> np.ndarray:
+def contact_normals(scenario: Scenario, rows: dict[str, np.ndarray]) -> np.ndarray:
     """2 x R world directions in which the sphere's centre sits from the plan's pusher point:
     where the plan pushes, the normals of the sides weighted by their planned normal forces
     (a corner push takes the force-weighted bisector); elsewhere the direction from the
@@ -323,14 +323,14 @@ def _commanded(rows: dict[str, np.ndarray], scenario: Scenario | None = None):
     """Cubic Hermite through the plan's pusher positions and velocities, then held at the last
     position for ``SETTLE`` s. With ``scenario`` (the ``tvlqr`` controller's base command) the
     plan's pusher point becomes the sphere's surface point: the centre sits a radius out along
-    :func:`_contact_normals`."""
+    :func:`contact_normals`."""
     from pydrake.trajectories import PiecewisePolynomial
 
     t = np.asarray(rows["t"], float)
     p = np.vstack([rows["x_p"], rows["y_p"]])
     v = np.vstack([rows["vx_p"], rows["vy_p"]])
     if scenario is not None:
-        p = p + PUSHER_RADIUS * _contact_normals(scenario, rows)
+        p = p + PUSHER_RADIUS * contact_normals(scenario, rows)
     t = np.r_[t, t[-1] + SETTLE]
     p = np.c_[p, p[:, -1]]
     v = np.c_[v, np.zeros(2)]
@@ -488,4 +488,14 @@ def trials(
     return [simulate(scenario, rows, execution, world, controller) for world in worlds]
 
 
-__all__ = ["Execution", "Outcome", "Perturbation", "build", "make_controller", "simulate", "trials"]
+__all__ = [
+    "Execution",
+    "Outcome",
+    "Perturbation",
+    "build",
+    "closest_boundary_point",
+    "contact_normals",
+    "make_controller",
+    "simulate",
+    "trials",
+]
