@@ -68,11 +68,11 @@ class ExecutionGrid:
             v = getattr(self, name)
             if not (isinstance(v, list | tuple) and v and all(isinstance(s, str) for s in v)):
                 raise ValueError(f"execution.{name}: a non-empty list of names, got {v!r}")
-            object.__setattr__(self, name, tuple(v))
+            object.__setattr__(self, name, tuple(dict.fromkeys(v)))  # each once, in the order given
         for i, c in enumerate(self.controllers):
             if c not in CONTROLLERS:
                 raise ValueError(f"execution.controllers[{i}]: {c!r} is not one of {', '.join(CONTROLLERS)}")
-        object.__setattr__(self, "sizes", _numbers(self.sizes, "sizes"))
+        object.__setattr__(self, "sizes", tuple(dict.fromkeys(_numbers(self.sizes, "sizes"))))
         object.__setattr__(self, "start", _numbers(self.start, "start", 3))
         f = self.friction
         if isinstance(f, bool) or not isinstance(f, int | float) or not (math.isfinite(f) and 0 <= f < 1):
