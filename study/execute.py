@@ -37,7 +37,7 @@ import numpy as np
 from problems.fields import check_field_types
 from problems.scenario import Scenario
 
-TIME_STEP = 1e-3  # s
+TIME_STEP = 5e-4  # s: at 1 ms the contact-rich pushes differ (docs/execution.md, "Time step")
 SLIDER_HEIGHT = 0.02  # m, the prism the polygon is extruded to
 SUPPORT_RADIUS = 1e-3  # m
 PUSHER_RADIUS = 2e-3  # m

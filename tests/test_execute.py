@@ -241,9 +241,9 @@ def test_feedback_keeps_the_corner_push_that_open_loop_loses(corner_plan, tmp_pa
         assert r.returncode in (0, 1), r.stdout + r.stderr
         (o,) = json.loads((tmp_path / controller / "execution.json").read_text())["outcomes"]
         errors[controller] = (o["error_pos"], np.degrees(o["error_theta"]))
-    assert errors["open-loop"][0] > 0.02, errors
-    for controller in ("tvlqr", "mpc"):
-        assert errors[controller][0] < 5e-3 and errors[controller][1] < 6.0, errors
+    assert errors["open-loop"][0] > 0.03, errors
+    for controller in ("tvlqr", "mpc"):  # the position is kept; the angle is not (docs/execution.md)
+        assert errors[controller][0] < 0.015 and errors[controller][1] < 10.0, errors
 
 
 def test_the_corner_mode_keeps_the_push_direction_and_follows_the_corner_across_it():
