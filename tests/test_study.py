@@ -346,3 +346,50 @@ def test_the_execution_axis_runs_each_valid_plan_per_controller_and_size_and_res
     # a second run finds every job done
     again = runner.run_study(cfg, out, workers=2, quiet=True)
     assert again["ran"] == 0 and again["executions"]["ran"] == 0
+
+
+def test_an_execution_job_that_raises_is_an_error_row_and_a_damaged_job_file_is_skipped(tmp_path, capsys):
+    from problems import load_scenario
+    from study.execution_grid import load_executions, run_job
+
+    job = {"key": "k1", "run_key": "r", "scenario": "seed", "solver": "ipopt", "transcription": "euler"}
+    job |= {"friction": "seed", "schedule": "scholtes", "controller": "tvlqr", "size": 0.0, "trials": 1, "seed": 0}
+    job |= {"perturbation": {"start": (0.0, 0.0, 0.0), "friction": (1.0, 1.0), "mass": (1.0, 1.0), "com": 0.0}}
+    doc = run_job(job, load_scenario("seed").to_dict(), {"t": [0.0, 1.0]})  # a plan without its columns
+    assert doc["job"] == job and "error" in doc and "KeyError" in doc["error"] and "trials" not in doc
+    folder = tmp_path / "execution"
+    folder.mkdir()
+    (folder / "k1.json").write_text(json.dumps(doc))
+    (folder / "k2.json").write_text("{not json")
+    docs = load_executions(tmp_path)
+    assert [d["job"]["key"] for d in docs] == ["k1"] and "skipped" in capsys.readouterr().err
+    table = tables.execution_table(docs)
+    assert len(table) == 1 and not table.success.iloc[0] and "KeyError" in table.error.iloc[0]
+    summary = tables.execution_summary(table)
+    assert summary.errors.iloc[0] == 1 and summary.success_rate.iloc[0] == 0.0
+
+
+def test_execution_summary_and_pivot_on_hand_made_trials():
+    def trial(controller, size, success, err_mm):
+        return {"trial": 0, "success": success, "error_pos_m": err_mm / 1e3, "error_theta_rad": 0.01,
+                "max_penetration_m": 0.0, "effort": 0.0, "fallbacks": 0, "wall_time_s": 0.1,
+                "solve_times_s": [0.001, 0.003] if controller == "mpc" else []}  # fmt: skip
+
+    docs = []
+    for controller, size, outcomes in (
+        ("open-loop", 0.0, [(True, 1.0)]),
+        ("open-loop", 1.0, [(False, 9.0), (True, 3.0), (False, 7.0), (False, 8.0)]),
+        ("mpc", 1.0, [(True, 2.0), (True, 1.0), (False, 6.0), (True, 4.0)]),
+    ):
+        job = {"key": f"{controller}{size}", "run_key": "r", "scenario": "seed", "solver": "ipopt"}
+        job |= {"transcription": "collocation", "friction": "seed", "schedule": "scholtes"}
+        job |= {"controller": controller, "size": size}
+        docs.append({"job": job, "trials": [trial(controller, size, s, e) for s, e in outcomes]})
+    summary = tables.execution_summary(tables.execution_table(docs))
+    by = summary.set_index(["controller", "size"])
+    assert by.loc[("open-loop", 1.0), "success_rate"] == 0.25 and by.loc[("mpc", 1.0), "success_rate"] == 0.75
+    assert by.loc[("open-loop", 1.0), "median_error_mm"] == pytest.approx(7.5)
+    assert by.loc[("mpc", 1.0), "solve_median_ms"] == pytest.approx(2.0)  # each trial's median is 2 ms
+    pivot = tables.execution_pivot(summary, ["open-loop", "mpc"])
+    assert list(pivot.columns[4:]) == ["open-loop s=0", "open-loop s=1", "mpc s=1"]
+    assert pivot.iloc[0].tolist()[4:] == [1.0, 0.25, 0.75]

@@ -217,7 +217,10 @@ def execution_table(docs: list[dict[str, Any]]) -> pd.DataFrame:
                     "error": "",
                 }
             )
-    return pd.DataFrame(rows)
+    columns = [*EXECUTION_COLUMNS, "run_key", "job_key", "trial", "success", "error_pos_mm", "error_theta_deg"]
+    columns += ["max_penetration_mm", "effort", "fallbacks", "solve_steps", "solve_median_ms", "solve_p95_ms"]
+    columns += ["wall_time_s", "error"]
+    return pd.DataFrame(rows).reindex(columns=columns)  # every column, also when every job raised
 
 
 def execution_summary(trials: pd.DataFrame) -> pd.DataFrame:
