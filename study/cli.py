@@ -208,6 +208,7 @@ def _cmd_execute(args: argparse.Namespace) -> int:
                 "y": o.final_pose[1],
                 "theta": o.final_pose[2],
                 "wall_time_s": o.wall_time,
+                "error": o.error,
             }
             for i, o in enumerate(outcomes)
         ]

@@ -87,6 +87,7 @@ class Outcome:
     effort: float = 0.0  # m^2/s^3: integral of |u - u_plan|^2 dt, what feedback added (0 open loop)
     solve_times: list[float] = field(default_factory=list)  # s per control step (mpc)
     fallbacks: int = 0  # mpc steps whose QP failed and that applied the previous solution
+    error: str = ""  # why the simulation stopped early (a diverged state), else empty
     settings: dict[str, Any] = field(default_factory=dict)
     trajectory: np.ndarray | None = field(default=None, repr=False)  # rows t, x, y, theta, x_p, y_p
 
@@ -409,34 +410,39 @@ def simulate(
         offset = diagram.GetInputPort("pusher_offset")
         offset.FixValue(ctx, np.zeros(4))
         period, n_control = controller.tracking.period, 0
+    diverged = ""
     for t in np.arange(1, int(round(end / LOG_STEP)) + 1) * LOG_STEP:
-        if controller is not None:
-            while n_control * period < t - 1e-9:  # the control instants before this log time
-                t_control = max(n_control * period, ctx.get_time())
-                sim.AdvanceTo(t_control)
-                controller.step(
-                    t_control, controller.contact_point(_measure(plant, pctx, slider, (jx, jy)), PUSHER_RADIUS)
-                )
-                offset.FixValue(ctx, np.r_[controller.dp, controller.dv])
-                n_control += 1
-        sim.AdvanceTo(max(float(t), ctx.get_time()))
-        pose = plant.EvalBodyPoseInWorld(pctx, slider)
-        theta = RollPitchYaw(pose.rotation()).yaw_angle()
-        q = np.array([jx.get_translation(pctx), jy.get_translation(pctx)])
-        command = path.value(float(t)).ravel() + (controller.dp if controller is not None else 0.0)
-        tracking = max(tracking, float(np.linalg.norm(q - command)))
-        contacts = plant.get_contact_results_output_port().Eval(pctx)
-        for k in range(contacts.num_point_pair_contacts()):
-            info = contacts.point_pair_contact_info(k)
-            names = {plant.get_body(info.bodyA_index()).name(), plant.get_body(info.bodyB_index()).name()}
-            if names == {"slider", "tip"}:
-                penetration = max(penetration, float(info.point_pair().depth))
-        log.append([t, *pose.translation()[:2], theta, *q])
-    final = np.array(log[-1][1:4])
+        try:
+            if controller is not None:
+                while n_control * period < t - 1e-9:  # the control instants before this log time
+                    t_control = max(n_control * period, ctx.get_time())
+                    sim.AdvanceTo(t_control)
+                    controller.step(
+                        t_control, controller.contact_point(_measure(plant, pctx, slider, (jx, jy)), PUSHER_RADIUS)
+                    )
+                    offset.FixValue(ctx, np.r_[controller.dp, controller.dv])
+                    n_control += 1
+            sim.AdvanceTo(max(float(t), ctx.get_time()))
+            pose = plant.EvalBodyPoseInWorld(pctx, slider)
+            theta = RollPitchYaw(pose.rotation()).yaw_angle()
+            q = np.array([jx.get_translation(pctx), jy.get_translation(pctx)])
+            command = path.value(float(t)).ravel() + (controller.dp if controller is not None else 0.0)
+            tracking = max(tracking, float(np.linalg.norm(q - command)))
+            contacts = plant.get_contact_results_output_port().Eval(pctx)
+            for k in range(contacts.num_point_pair_contacts()):
+                info = contacts.point_pair_contact_info(k)
+                names = {plant.get_body(info.bodyA_index()).name(), plant.get_body(info.bodyB_index()).name()}
+                if names == {"slider", "tip"}:
+                    penetration = max(penetration, float(info.point_pair().depth))
+            log.append([t, *pose.translation()[:2], theta, *q])
+        except RuntimeError as exc:  # a state gone non-finite: the trial fails, the rest goes on
+            diverged = f"the simulation diverged at t = {t:.3f} s: {str(exc).splitlines()[0][:160]}"
+            break
+    final = np.array(log[-1][1:4]) if log else np.asarray(start, float)
     planned = np.array([rows["x_s"][-1], rows["y_s"][-1], rows["theta_s"][-1]])
     err_pos = float(np.linalg.norm(final[:2] - planned[:2]))
     err_th = float(abs((final[2] - planned[2] + np.pi) % (2 * np.pi) - np.pi))
-    ok = err_pos <= ex.tol_pos and err_th <= ex.tol_theta and penetration <= PENETRATION_TOL
+    ok = not diverged and err_pos <= ex.tol_pos and err_th <= ex.tol_theta and penetration <= PENETRATION_TOL
     return Outcome(
         success=bool(ok),
         final_pose=final.tolist(),
@@ -450,6 +456,7 @@ def simulate(
         effort=float(controller.effort) if controller is not None else 0.0,
         solve_times=list(getattr(controller, "solve_times", [])),
         fallbacks=int(getattr(controller, "fallbacks", 0)),
+        error=diverged,
         settings=asdict(ex)
         | {"world": w}
         | {
@@ -461,7 +468,7 @@ def simulate(
             "penetration_tol_m": PENETRATION_TOL,
             "settle_s": SETTLE,
         },
-        trajectory=np.array(log),
+        trajectory=np.array(log) if log else np.zeros((0, 6)),
     )
 
 

@@ -169,6 +169,7 @@ def run_job(job: dict[str, Any], scenario_data: dict[str, Any], plan: dict[str, 
                 "fallbacks": o.fallbacks,
                 "world": o.settings["world"],
                 "wall_time_s": o.wall_time,
+                "error": o.error,
                 # the executed path of the nominal trial, for the report's figure
                 "trajectory": o.trajectory.tolist() if job["size"] == 0 else None,
             }

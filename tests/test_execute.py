@@ -208,6 +208,25 @@ def test_a_failed_mpc_solve_applies_the_previous_solutions_move_and_is_counted(r
 
 
 @pytest.mark.slow
+def test_a_diverging_simulation_is_a_failed_trial_not_an_exception(rotate_plan):
+    from study.control import TVLQR
+    from study.execute import Execution, simulate
+
+    scenario, rows = _plan_rows(rotate_plan)
+
+    class Broken(TVLQR):  # a controller whose command goes non-finite mid-plan
+        def step(self, t, x):
+            du = super().step(t, x)
+            if t > 0.5:
+                self.dp = np.full(2, np.nan)
+            return du
+
+    o = simulate(scenario, rows, Execution(controller="tvlqr"), controller=Broken(scenario, rows))
+    assert not o.success and o.error.startswith("the simulation diverged at t = 0.5")
+    assert np.all(np.isfinite(o.final_pose)) and len(o.trajectory) > 50  # what ran before is kept
+
+
+@pytest.mark.slow
 def test_mpc_executes_the_rotate_plan_and_records_each_solve(rotate_plan, tmp_path):
     r = run("execute", str(rotate_plan), "--controller", "mpc", "--horizon", "10", "--out", str(tmp_path / "m"))
     assert r.returncode == 0, r.stdout + r.stderr

@@ -214,7 +214,7 @@ def execution_table(docs: list[dict[str, Any]]) -> pd.DataFrame:
                     "solve_median_ms": 1e3 * float(np.median(times)) if times.size else np.nan,
                     "solve_p95_ms": 1e3 * float(np.percentile(times, 95)) if times.size else np.nan,
                     "wall_time_s": t["wall_time_s"],
-                    "error": "",
+                    "error": t.get("error", ""),
                 }
             )
     columns = [*EXECUTION_COLUMNS, "run_key", "job_key", "trial", "success", "error_pos_mm", "error_theta_deg"]
