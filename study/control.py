@@ -194,13 +194,17 @@ class TVLQR:
         self.last_t = 0.0
         self.effort = 0.0  # integral of |u - u_plan|^2 dt (m^2/s^3)
 
+    def row_at(self, t: float) -> int:
+        """The last plan row at or before time t (clipped to the plan)."""
+        return int(np.clip(np.searchsorted(self.t_plan, t, side="right") - 1, 0, len(self.t_plan) - 1))
+
     def plan_at(self, t: float) -> tuple[np.ndarray, np.ndarray, int]:
         """Planned state (Hermite in time between rows), control (its pusher acceleration) and
         mode at time t."""
         t = float(np.clip(t, self.t_plan[0], self.t_plan[-1]))
         x = np.r_[self._q(t), self._v(t)]
         u = np.asarray(self._a(t), float)[3:5]
-        row = int(np.clip(np.searchsorted(self.t_plan, t, side="right") - 1, 0, len(self.t_plan) - 1))
+        row = self.row_at(t)
         return x, u, int(self.mode_plan[row])
 
     def correction(self, t: float, x_measured: np.ndarray) -> np.ndarray:
@@ -251,7 +255,7 @@ class TVLQR:
         feedback's part along n and follows the measured corner across it; before a first push
         at a corner the pusher aims at the plan's point on the measured slider; leaving a
         corner it keeps its place and drops the offset's speed."""
-        row = int(np.clip(np.searchsorted(self.t_plan, t, side="right") - 1, 0, len(self.t_plan) - 1))
+        row = self.row_at(t)
         x_plan = self.plan_at(t)[0]
         at_corner = bool(self.corner_row[row])
         if at_corner:

@@ -115,13 +115,18 @@ def test_a_straight_push_through_the_centre_of_mass_does_not_turn_the_slider():
     assert abs(np.degrees(RollPitchYaw(pose.rotation()).yaw_angle())) < 0.5
 
 
-@pytest.fixture(scope="module")
-def rotate_plan(tmp_path_factory):
-    """The rotate task solved by collocation (complementarity friction) into a plan folder."""
-    out = tmp_path_factory.mktemp("exec") / "rotate"
-    r = run("solve", "rotate", "--transcription", "collocation", "--friction", "complementarity", "--out", str(out))
+def _collocation_plan(tmp_path_factory, scenario: str):
+    """``scenario`` solved by collocation (complementarity friction) into a plan folder."""
+    out = tmp_path_factory.mktemp("exec") / scenario
+    r = run("solve", scenario, "--transcription", "collocation", "--friction", "complementarity", "--out", str(out))
     assert r.returncode == 0, r.stdout + r.stderr
     return out
+
+
+@pytest.fixture(scope="module")
+def rotate_plan(tmp_path_factory):
+    """The rotate task: an off-centre push on a side."""
+    return _collocation_plan(tmp_path_factory, "rotate")
 
 
 @pytest.mark.slow
@@ -243,11 +248,8 @@ def test_mpc_executes_the_rotate_plan_and_records_each_solve(rotate_plan, tmp_pa
 
 @pytest.fixture(scope="module")
 def corner_plan(tmp_path_factory):
-    """The seed task by collocation (complementarity friction): a push at the square's corner."""
-    out = tmp_path_factory.mktemp("exec") / "seed"
-    r = run("solve", "seed", "--transcription", "collocation", "--friction", "complementarity", "--out", str(out))
-    assert r.returncode == 0, r.stdout + r.stderr
-    return out
+    """The seed task: a push at the square's corner."""
+    return _collocation_plan(tmp_path_factory, "seed")
 
 
 @pytest.mark.slow

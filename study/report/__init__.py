@@ -124,7 +124,8 @@ def _execution(out: Path, study: dict[str, Any], records: list[dict[str, Any]]) 
     keys = study.get("execution_keys")
     if not keys:
         return []
-    trials = tables.execution_table(load_executions(out, set(keys)))
+    docs = load_executions(out, set(keys))
+    trials = tables.execution_table(docs)
     if trials.empty:
         return ["## Execution in Drake", "", "No execution job has run (is Drake installed?).", ""]
     summary = tables.execution_summary(trials)
@@ -160,7 +161,7 @@ def _execution(out: Path, study: dict[str, Any], records: list[dict[str, Any]]) 
         lines += ["![success against size](figures/execution_success.png)", ""]
     # the seed task's collocation plan by Ipopt, executed open loop in the nominal world
     by_key = {r["key"]: r for r in records}
-    for d in load_executions(out, set(keys)):
+    for d in docs:
         j = d["job"]
         if (j["scenario"], j["solver"], j["transcription"], j["controller"], j["size"]) != (
             "seed", "ipopt", "collocation", "open-loop", 0.0
