@@ -420,13 +420,13 @@ def simulate(
                     controller.step(
                         t_control, controller.contact_point(_measure(plant, pctx, slider, (jx, jy)), PUSHER_RADIUS)
                     )
-                    offset.FixValue(ctx, np.r_[controller.dp, controller.dv])
+                    offset.FixValue(ctx, controller.offset())
                     n_control += 1
             sim.AdvanceTo(max(float(t), ctx.get_time()))
             pose = plant.EvalBodyPoseInWorld(pctx, slider)
             theta = RollPitchYaw(pose.rotation()).yaw_angle()
             q = np.array([jx.get_translation(pctx), jy.get_translation(pctx)])
-            command = path.value(float(t)).ravel() + (controller.dp if controller is not None else 0.0)
+            command = path.value(float(t)).ravel() + (controller.offset()[:2] if controller is not None else 0.0)
             tracking = max(tracking, float(np.linalg.norm(q - command)))
             contacts = plant.get_contact_results_output_port().Eval(pctx)
             for k in range(contacts.num_point_pair_contacts()):

@@ -32,7 +32,7 @@ from problems.fields import check_field_types
 from problems.scenario import Scenario
 from study.control import TVLQR, Tracking
 
-DEFAULT_PERIOD = Tracking().period  # s: the control period, the QP's knot spacing (10 ms)
+DEFAULT_PERIOD = Tracking().period  # s: the control period, the QP's knot spacing
 
 
 @dataclass(frozen=True)

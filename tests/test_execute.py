@@ -161,7 +161,7 @@ def test_an_mpc_step_from_a_perturbed_state_returns_moves_the_nonlinear_model_fo
     from study.mpc import MPC, MPCSettings
 
     scenario, rows = _plan_rows(rotate_plan)
-    mpc = MPC(scenario, rows, MPCSettings(horizon=10))
+    mpc = MPC(scenario, rows, MPCSettings(horizon=10, period=0.01))  # 10 knots of 10 ms: 0.1 s ahead
     dyn = ModeDynamics(scenario)
     dt = mpc.tracking.period
     speeds = [np.hypot(*mpc.plan_at(t)[0][5:7]) for t in mpc.times[:-10]]
@@ -233,6 +233,8 @@ def test_a_diverging_simulation_is_a_failed_trial_not_an_exception(rotate_plan):
 
 @pytest.mark.slow
 def test_mpc_executes_the_rotate_plan_and_records_each_solve(rotate_plan, tmp_path):
+    from study.mpc import DEFAULT_PERIOD
+
     r = run("execute", str(rotate_plan), "--controller", "mpc", "--horizon", "10", "--out", str(tmp_path / "m"))
     assert r.returncode == 0, r.stdout + r.stderr
     doc = json.loads((tmp_path / "m" / "execution.json").read_text())
@@ -241,7 +243,7 @@ def test_mpc_executes_the_rotate_plan_and_records_each_solve(rotate_plan, tmp_pa
     assert o["success"] and o["max_penetration"] < 1e-3, o
     assert o["effort"] > 1e-4
     plan_end = json.loads((rotate_plan / "result.json").read_text())["scenario"]["horizon"]  # s
-    assert len(o["solve_times"]) == pytest.approx(plan_end / 0.01, abs=2)  # one QP per 10 ms of the plan
+    assert len(o["solve_times"]) == pytest.approx(plan_end / DEFAULT_PERIOD, abs=2)  # one QP per control period
     assert doc["solve_time"]["steps"] == len(o["solve_times"]) and doc["solve_time"]["fallbacks"] == o["fallbacks"]
     assert 0 < doc["solve_time"]["median_s"] <= doc["solve_time"]["p95_s"]
 
@@ -255,20 +257,71 @@ def corner_plan(tmp_path_factory):
 @pytest.mark.slow
 def test_feedback_keeps_the_corner_push_that_open_loop_loses(corner_plan, tmp_path):
     # Oracle: Drake. Without the corner mode TVLQR ended 329 mm off on this plan (its sticking
-    # model pins the sphere at the corner, which the simulator does not).
-    errors = {}
+    # model pins the sphere at the corner, which the simulator does not); without the corner
+    # mode's tilt it ends 3.7 degrees off (docs/execution.md).
+    errors, success = {}, {}
     for controller in ("open-loop", "tvlqr", "mpc"):
         r = run("execute", str(corner_plan), "--controller", controller, "--out", str(tmp_path / controller))
         assert r.returncode in (0, 1), r.stdout + r.stderr
         (o,) = json.loads((tmp_path / controller / "execution.json").read_text())["outcomes"]
         errors[controller] = (o["error_pos"], np.degrees(o["error_theta"]))
+        success[controller] = o["success"]
     assert errors["open-loop"][0] > 0.03, errors
-    for controller in ("tvlqr", "mpc"):  # the position is kept; the angle is not (docs/execution.md)
-        assert errors[controller][0] < 0.015 and errors[controller][1] < 10.0, errors
+    assert success["tvlqr"] and success["mpc"], errors  # within 5 mm and 3 degrees of the plan
+
+
+def _corner_controller(theta: float, omega: float = 0.0):
+    """A TVLQR holding only the corner mode's data: the seed square's lower-left corner pushed
+    along the diagonal, the slider at the origin turned by theta (rad) at omega (rad/s), the
+    plan at theta = 0. Returns (controller, measured state, n)."""
+    from study.control import TVLQR, Tracking
+
+    ctl = TVLQR.__new__(TVLQR)
+    ctl.t_plan = np.array([0.0, 1.0])
+    ctl.corner_row = np.array([True, True])
+    n = np.array([-1.0, -1.0]) / np.sqrt(2)  # the sphere's centre sits down-left of the corner
+    ctl.normals = np.c_[n, n]
+    ctl.plan_at = lambda t: (np.zeros(10), np.zeros(2), 1)
+    ctl.tracking = Tracking()
+    ctl.reset()
+    c, s = np.cos(theta), np.sin(theta)
+    x = np.zeros(10)
+    x[2], x[7] = theta, omega
+    x[3:5] = np.array([[c, -s], [s, c]]) @ [-0.05, -0.05]  # the measured corner
+    return ctl, x, n
+
+
+@pytest.mark.parametrize("theta, omega", [(0.03, 0.0), (-0.03, 0.0), (0.0, 0.5), (0.0, -0.5)])
+def test_the_corner_tilt_turns_the_push_to_oppose_the_slider_s_rotation(theta, omega):
+    # Oracle: the planar torque of a push of direction d at the corner, tau = r x d
+    # (r from the centre of mass to the corner); a wrong sign turns the push with the error.
+    from study.execute import PUSHER_RADIUS
+
+    ctl, x, n = _corner_controller(theta, omega)
+    ctl._corner(0.5, x)
+    centre = n + ctl.tilt / PUSHER_RADIUS  # the direction of the sphere's centre from the corner
+    assert np.linalg.norm(centre) == pytest.approx(1.0)  # turned about the corner, not moved off it
+    r = x[3:5] - x[0:2]
+
+    def torque(d):
+        return r[0] * d[1] - r[1] * d[0]
+
+    error = theta + omega  # both enter with the same sign
+    assert np.sign(torque(-centre) - torque(-n)) == -np.sign(error)  # the push turns against the error
+
+
+def test_the_corner_tilt_is_bounded():
+    from study.execute import PUSHER_RADIUS
+
+    ctl, x, n = _corner_controller(1.0)  # a 57 degree error: the turn saturates
+    ctl._corner(0.5, x)
+    centre = n + ctl.tilt / PUSHER_RADIUS
+    turn = np.degrees(np.arccos(np.clip(centre @ n, -1, 1)))
+    assert turn == pytest.approx(np.degrees(ctl.tracking.max_tilt))
 
 
 def test_the_corner_mode_keeps_the_push_direction_and_follows_the_corner_across_it():
-    from study.control import TVLQR
+    from study.control import TVLQR, Tracking
 
     ctl = TVLQR.__new__(TVLQR)  # only the corner mode's data, no plan to linearise
     ctl.t_plan = np.array([0.0, 1.0])
@@ -276,6 +329,7 @@ def test_the_corner_mode_keeps_the_push_direction_and_follows_the_corner_across_
     n = np.array([-1.0, -1.0]) / np.sqrt(2)  # the sphere sits down-left of the corner
     ctl.normals = np.c_[n, n]
     ctl.plan_at = lambda t: (np.zeros(10), np.zeros(2), 1)
+    ctl.tracking = Tracking()
     ctl.reset()
     ctl.dp, ctl.dv = np.array([3e-3, 1e-3]), np.array([0.02, 0.0])  # the feedback's offset
     x = np.zeros(10)
