@@ -124,9 +124,15 @@ class ModeDynamics:
         G = ca.jacobian(row, f)
         f_stick = -ca.solve(G, ca.substitute(row, f, ca.DM.zeros(2)))
         modes = {FREE: xdot(zeros, zeros), STICK: ca.substitute(xdot(lam, ft), f, f_stick)}
+        self._stick_force = ca.Function("stick_force", [x, u], [ca.substitute(model.push_force_body(lam, ft), f, f_stick)])
         self.functions = {
             k: ca.Function(f"mode_{k}", [x, u], [fx, ca.jacobian(fx, x), ca.jacobian(fx, u)]) for k, fx in modes.items()
         }
+
+    def stick_force(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """F_B (N, body frame): the pusher's force on the slider that keeps the sticking contact
+        at state x under the pusher acceleration u."""
+        return np.asarray(self._stick_force(x, u)).ravel()
 
     def linear(self, mode: int, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(f, A, B) of ``mode`` at (x, u)."""

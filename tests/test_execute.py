@@ -192,6 +192,28 @@ def test_an_mpc_step_from_a_perturbed_state_returns_moves_the_nonlinear_model_fo
 
     assert cost(moves) < 0.8 * cost(np.zeros((10, 2)))  # the moves bring the true model back
 
+    # The moves as a plan over the horizon: along the nonlinear model the force that keeps the
+    # contact stays inside the pushing side's friction cone; without them the pusher would slip.
+    from problems.pushing.model import SliderModel
+
+    model = SliderModel(scenario)
+    fn = np.column_stack([np.nan_to_num(np.asarray(rows[f"fn_{k}"], float)) for k in range(model.M)])
+    side = int(np.argmax(fn[mpc.row_at(mpc.times[n])]))
+
+    def worst_friction_ratio(du):  # max |f_t| / lambda over the horizon, and min lambda (N)
+        x, ratio, lam_min = x_plan + dx0, 0.0, np.inf
+        for k in range(10):
+            u = mpc.plan_at(mpc.times[n + k])[1] + du[k]
+            force = dyn.stick_force(x, u)  # body frame
+            lam, ft = -force @ model.n[side], force @ model.t[side]
+            ratio, lam_min = max(ratio, abs(ft) / lam), min(lam_min, lam)
+            x = solve_ivp(lambda _, y, u=u: dyn.linear(mode, y, u)[0], (0, dt), x, rtol=1e-9, atol=1e-12).y[:, -1]
+        return ratio, lam_min
+
+    ratio, lam_min = worst_friction_ratio(moves)
+    assert lam_min > 0 and ratio <= scenario.mu_pusher, (ratio, lam_min)  # the contact holds
+    assert worst_friction_ratio(np.zeros((10, 2)))[0] > scenario.mu_pusher  # doing nothing slips
+
 
 @pytest.mark.slow
 def test_a_failed_mpc_solve_applies_the_previous_solutions_move_and_is_counted(rotate_plan, monkeypatch):
