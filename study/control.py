@@ -124,7 +124,9 @@ class ModeDynamics:
         G = ca.jacobian(row, f)
         f_stick = -ca.solve(G, ca.substitute(row, f, ca.DM.zeros(2)))
         modes = {FREE: xdot(zeros, zeros), STICK: ca.substitute(xdot(lam, ft), f, f_stick)}
-        self._stick_force = ca.Function("stick_force", [x, u], [ca.substitute(model.push_force_body(lam, ft), f, f_stick)])
+        self._stick_force = ca.Function(
+            "stick_force", [x, u], [ca.substitute(model.push_force_body(lam, ft), f, f_stick)]
+        )
         self.functions = {
             k: ca.Function(f"mode_{k}", [x, u], [fx, ca.jacobian(fx, x), ca.jacobian(fx, u)]) for k, fx in modes.items()
         }
