@@ -65,6 +65,7 @@ class MPC(TVLQR):
     ) -> None:
         self.settings = settings or MPCSettings()
         super().__init__(scenario, rows, replace(tracking or Tracking(), period=self.settings.period))
+        self.U_control = np.array([self.plan_at(t)[1] for t in self.times])  # u_plan at the control instants
 
     def reset(self) -> None:
         super().reset()
@@ -81,27 +82,30 @@ class MPC(TVLQR):
         nx, nu = 10, 2
         NX, NU = nx * (H + 1), nu * H
         Q, R = self.tracking.Q(), self.tracking.r * np.eye(nu)
-        P = sp.block_diag([sp.kron(sp.eye(H), Q), self.P[n + H], sp.kron(sp.eye(H), R)], format="csc")
-        # equalities: dx_0 = dx0 and dx_{k+1} = A dx_k + B du_k
-        dyn = sp.lil_matrix((NX, NX + NU))
-        dyn[:nx, :nx] = np.eye(nx)
-        for k in range(H):
-            j = n + k
-            rows = slice(nx * (k + 1), nx * (k + 2))
-            dyn[rows, nx * k : nx * (k + 1)] = self.A_d[j]
-            dyn[rows, nx * (k + 1) : nx * (k + 2)] = -np.eye(nx)
-            dyn[rows, NX + nu * k : NX + nu * (k + 1)] = self.B_d[j]
-        b_dyn = np.r_[dx0, np.zeros(nx * H)]
-        # inequalities: du_k <= u_max - u_plan and -du_k <= u_max + u_plan
-        u_plan = np.concatenate([self.plan_at(self.times[n + k])[1] for k in range(H)])
-        box = sp.hstack([sp.csc_matrix((NU, NX)), sp.eye(NU)])
-        A = sp.vstack([dyn, box, -box], format="csc")
-        b = np.r_[b_dyn, self.scenario.u_max - u_plan, self.scenario.u_max + u_plan]
+        # cost: diag(Q, ..., Q, P_{n+H}, R, ..., R) over [dx_0..dx_H, du_0..du_{H-1}], upper triangle
+        P = _triu_csc(_block_diagonal([Q] * H + [self.P[n + H]] + [R] * H, offset=0), NX + NU)
+        # rows [0, NX): dx_0 = dx0 and A_k dx_k - dx_{k+1} + B_k du_k = 0;
+        # rows [NX, NX + 2 NU): du_k <= u_max - u_plan and -du_k <= u_max + u_plan
+        ii, jj = np.divmod(np.arange(nx * nx), nx)  # the entries of a 10 x 10 block
+        ib, jb = np.divmod(np.arange(nx * nu), nu)  # of a 10 x 2 block
+        k = np.arange(H)[:, None]
+        terms = [  # (rows, columns, values)
+            (np.arange(nx), np.arange(nx), np.ones(nx)),  # dx_0
+            (nx * (k + 1) + ii, nx * k + jj, np.stack(self.A_d[n : n + H]).reshape(H, -1)),  # A_k dx_k
+            (nx + np.arange(nx * H), nx + np.arange(nx * H), -np.ones(nx * H)),  # -dx_{k+1}
+            (nx * (k + 1) + ib, NX + nu * k + jb, np.stack(self.B_d[n : n + H]).reshape(H, -1)),  # B_k du_k
+            (NX + np.arange(NU), NX + np.arange(NU), np.ones(NU)),  # du_k
+            (NX + NU + np.arange(NU), NX + np.arange(NU), -np.ones(NU)),  # -du_k
+        ]
+        rows, cols, vals = (np.concatenate([np.ravel(term[i]) for term in terms]) for i in range(3))
+        A = sp.csc_matrix((vals, (rows, cols)), shape=(NX + 2 * NU, NX + NU))
+        u_plan = self.U_control[n : n + H].ravel()
+        b = np.r_[dx0, np.zeros(nx * H), self.scenario.u_max - u_plan, self.scenario.u_max + u_plan]
         settings = clarabel.DefaultSettings()
         settings.verbose = False
         cones = [clarabel.ZeroConeT(NX), clarabel.NonnegativeConeT(2 * NU)]
         t0 = time.perf_counter()
-        solution = clarabel.DefaultSolver(sp.triu(P, format="csc"), np.zeros(NX + NU), A, b, cones, settings).solve()
+        solution = clarabel.DefaultSolver(P, np.zeros(NX + NU), A, b, cones, settings).solve()
         elapsed = time.perf_counter() - t0
         if str(solution.status) not in ("Solved", "AlmostSolved"):
             return None, elapsed
@@ -128,6 +132,27 @@ class MPC(TVLQR):
             du = moves[0]
         u = np.clip(u_plan + du, -self.scenario.u_max, self.scenario.u_max)
         return u - u_plan
+
+
+def _block_diagonal(blocks: list[np.ndarray], offset: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """COO triplets (rows, cols, values) of the square blocks placed along the diagonal from
+    ``offset``."""
+    rows, cols, vals, at = [], [], [], offset
+    for block in blocks:
+        m = len(block)
+        i, j = np.divmod(np.arange(m * m), m)
+        rows.append(at + i)
+        cols.append(at + j)
+        vals.append(np.asarray(block, float).ravel())
+        at += m
+    return np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+
+
+def _triu_csc(triplets: tuple[np.ndarray, np.ndarray, np.ndarray], size: int) -> sp.csc_matrix:
+    """The upper triangle of the symmetric matrix given by COO triplets, as CSC."""
+    rows, cols, vals = triplets
+    keep = (rows <= cols) & (vals != 0)
+    return sp.csc_matrix((vals[keep], (rows[keep], cols[keep])), shape=(size, size))
 
 
 __all__ = ["MPC", "MPCSettings"]
