@@ -433,7 +433,10 @@ def execution_section(horizons=MPC_HORIZONS) -> list[str]:
     MPC's QP solve time and its whole step (building the QP, solving, the move) per horizon."""
     import time
 
+    from study.control import Tracking
     from study.execute import Execution, make_controller, simulate
+
+    period = Tracking().period  # s, the control period of both feedback controllers
 
     rec, rows = _plan_rows(*EXECUTION_PLAN)
     if not rec.success:
@@ -479,13 +482,14 @@ def execution_section(horizons=MPC_HORIZONS) -> list[str]:
         "\n## Execution: the cost of a control step\n",
         f"The {'/'.join(EXECUTION_PLAN)} plan by Ipopt in Drake's nominal world (`study.execute.simulate`), one run "
         "per controller in turn. `build_s`: the controller's linearisation and gains; `step`: one control step "
-        "(10 ms of simulated time), for MPC building its QP, solving it and taking the move; `qp`: Clarabel's solve "
+        f"({1e3 * period:g} ms of simulated time), for MPC building its QP, solving it and taking the move; `qp`: Clarabel's solve "
         "alone. Success rates against perturbations are in the study's report (`results/default/REPORT.md`).\n",
         *_table(out),
         "",
         f"- MPC, 10 knots: the QP solve is {mpc10['qp_median_ms'] / mpc10['step_median_ms']:.2f} of a step (median), "
-        f"the rest is building the QP in Python; a trial takes {mpc10['trial_wall_s'] / ol:.1f}x open loop's wall "
-        f"time, TVLQR {out[1]['trial_wall_s'] / ol:.1f}x.",
+        f"the rest is building the QP in Python; a step takes {mpc10['step_median_ms'] / (1e3 * period):.2f} of the "
+        f"control period; a trial takes {mpc10['trial_wall_s'] / ol:.1f}x open loop's wall time, TVLQR "
+        f"{out[1]['trial_wall_s'] / ol:.1f}x.",
     ]
 
 
