@@ -26,7 +26,8 @@ Model per mode (the pusher's acceleration u is the input, as in the plan):
 At a planned corner push the command has a corner mode (:meth:`TVLQR._corner`): the sphere
 is not pinned across the push direction there, as the sticking model has it, so across that
 direction the command follows the measured corner and only its part along it is the
-feedback's; a first push at a corner is approached in the slider's measured frame.
+feedback's, and the sphere turns about the corner against the slider's angle error; a first
+push at a corner is approached in the slider's measured frame.
 
 Table friction is the smoothed Coulomb law ``f_i = -mu_t N_i v_i / sqrt(|v_i|^2 + delta^2)``
 (``SPEED_SMOOTHING``), which a linearisation needs. Along the plan the model is linearised,
