@@ -98,7 +98,8 @@ class MPC(TVLQR):
             (NX + NU + np.arange(NU), NX + np.arange(NU), -np.ones(NU)),  # -du_k
         ]
         rows, cols, vals = (np.concatenate([np.ravel(term[i]) for term in terms]) for i in range(3))
-        A = sp.csc_matrix((vals, (rows, cols)), shape=(NX + 2 * NU, NX + NU))
+        nonzero = vals != 0
+        A = sp.csc_matrix((vals[nonzero], (rows[nonzero], cols[nonzero])), shape=(NX + 2 * NU, NX + NU))
         u_plan = self.U_control[n : n + H].ravel()
         b = np.r_[dx0, np.zeros(nx * H), self.scenario.u_max - u_plan, self.scenario.u_max + u_plan]
         settings = clarabel.DefaultSettings()
