@@ -83,9 +83,9 @@ def _parser() -> argparse.ArgumentParser:
         "--controller",
         default="open-loop",
         help="open-loop (replay the planned pusher motion), tvlqr (time-varying LQR about the plan) or mpc "
-        "(a QP on the plan's linearisation re-solved every 10 ms)",
+        "(a QP on the plan's linearisation re-solved every control period, 2 ms)",
     )
-    ex.add_argument("--horizon", type=int, default=10, help="mpc: the QP's horizon in knots of 10 ms (default 10)")
+    ex.add_argument("--horizon", type=int, default=10, help="mpc: the QP's horizon in knots of 2 ms (default 10)")
     ex.add_argument(
         "--perturb",
         action="append",
