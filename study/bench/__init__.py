@@ -415,7 +415,7 @@ def fatrop_section(knots=FATROP_KNOTS) -> list[str]:
 
 
 EXECUTION_PLAN = ("rotate", "collocation", "complementarity")
-MPC_HORIZONS = (5, 10, 20, 40)  # knots of 10 ms
+MPC_HORIZONS = (5, 10, 20, 40)  # knots of the control period
 
 
 def _plan_rows(scenario: str, transcription: str, friction: str):
