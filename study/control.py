@@ -52,7 +52,7 @@ from problems.fields import check_field_types
 from problems.pushing.friction import SPEED_SMOOTHING
 from problems.pushing.model import SliderModel
 from problems.scenario import Scenario
-from study.execute import PUSHER_RADIUS, closest_boundary_point, contact_normals
+from study.execute import PUSHER_RADIUS, closest_boundary_point, contact_normals, wrap_angle
 from study.lqr import tvlqr_gains
 
 FORCE_ON = 1e-2  # N: a planned normal force above this puts the plan in contact on that side
@@ -227,14 +227,20 @@ class TVLQR:
         row = self.row_at(t)
         return x, u, int(self.mode_plan[row])
 
+    def deviation(self, t: float, x_measured: np.ndarray) -> tuple[int, np.ndarray, np.ndarray]:
+        """(control instant n, planned control u_plan, deviation x - x_plan with the angle's
+        wrapped to [-pi, pi)) at time t."""
+        n = min(int(t / self.tracking.period + 1e-9), len(self.A_d) - 1)
+        x_plan, u_plan, _ = self.plan_at(t)
+        dx = np.asarray(x_measured, float) - x_plan
+        dx[2] = wrap_angle(dx[2])
+        return n, u_plan, dx
+
     def correction(self, t: float, x_measured: np.ndarray) -> np.ndarray:
         """``u - u_plan`` (m/s^2) at time t: ``-K (x - x_plan)``, with u clipped to u_max."""
         if t >= self.t_plan[-1]:
             return np.zeros(2)
-        n = min(int(t / self.tracking.period + 1e-9), len(self.K) - 1)
-        x_plan, u_plan, _ = self.plan_at(t)
-        dx = np.asarray(x_measured, float) - x_plan
-        dx[2] = (dx[2] + np.pi) % (2 * np.pi) - np.pi
+        n, u_plan, dx = self.deviation(t, x_measured)
         u = np.clip(u_plan - self.K[n] @ dx, -self.scenario.u_max, self.scenario.u_max)
         return u - u_plan
 
@@ -295,7 +301,7 @@ class TVLQR:
             self.dv = (self.dv @ n) * n + ((x[8:10] - x_plan[8:10]) @ across) * across
             lever = (x[3:5] - x[0:2]) @ -n  # r . d
             k_theta, k_omega = self.tracking.corner_tilt
-            e_theta = (x[2] - x_plan[2] + np.pi) % (2 * np.pi) - np.pi
+            e_theta = wrap_angle(x[2] - x_plan[2])
             alpha = -np.sign(lever) * (k_theta * e_theta + k_omega * (x[7] - x_plan[7]))
             alpha = float(np.clip(alpha, -self.tracking.max_tilt, self.tracking.max_tilt))
             self.tilt = PUSHER_RADIUS * (_rot(alpha) @ n - n)

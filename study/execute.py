@@ -264,6 +264,11 @@ def build(scenario: Scenario, commanded=None, world: dict[str, Any] | None = Non
     return diagram, plant, slider, (jx, jy), z0
 
 
+def wrap_angle(angle: float) -> float:
+    """The angle (rad) wrapped to [-pi, pi)."""
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
 def closest_boundary_point(vertices: np.ndarray, point: np.ndarray) -> tuple[np.ndarray, float]:
     """The point of a polygon's boundary closest to ``point`` (same frame) and its distance (m)."""
     V = np.asarray(vertices, float)
@@ -441,7 +446,7 @@ def simulate(
     final = np.array(log[-1][1:4]) if log else np.asarray(start, float)
     planned = np.array([rows["x_s"][-1], rows["y_s"][-1], rows["theta_s"][-1]])
     err_pos = float(np.linalg.norm(final[:2] - planned[:2]))
-    err_th = float(abs((final[2] - planned[2] + np.pi) % (2 * np.pi) - np.pi))
+    err_th = float(abs(wrap_angle(final[2] - planned[2])))
     ok = not diverged and err_pos <= ex.tol_pos and err_th <= ex.tol_theta and penetration <= PENETRATION_TOL
     return Outcome(
         success=bool(ok),

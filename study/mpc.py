@@ -117,10 +117,7 @@ class MPC(TVLQR):
         previous solution's move for this instant (zero if it has none)."""
         if t >= self.t_plan[-1]:
             return np.zeros(2)
-        n = min(int(t / self.tracking.period + 1e-9), len(self.A_d) - 1)
-        x_plan, u_plan, _ = self.plan_at(t)
-        dx = np.asarray(x_measured, float) - x_plan
-        dx[2] = (dx[2] + np.pi) % (2 * np.pi) - np.pi
+        n, u_plan, dx = self.deviation(t, x_measured)
         moves, elapsed = self.solve(n, dx)
         self.solve_times.append(elapsed)
         if moves is None:
