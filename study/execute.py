@@ -13,13 +13,17 @@ inertia and friction coefficients, and the pusher's commanded motion:
   prismatic joints (x, y) in the table plane, each actuated by a stiff PD controller
   (``PUSHER_GAINS``, implicit in the discrete solver) that follows the commanded position
   and velocity; pusher-slider friction ``mu_pusher``.
-* **Solver**: the discrete SAP solver with time step ``TIME_STEP`` (s), point contact.
+* **Solver**: the discrete solver with time step ``TIME_STEP`` (s), point contact, Drake's
+  default ``lagged`` approximation (Hunt-Crossley contact, solved by SAP). The ``sap``
+  approximation's linear contact lets the stiffly driven sphere bounce off the slider
+  (docs/execution.md, "Contact").
 
 Controller ``open-loop``: the commanded pusher motion is the plan's, a cubic Hermite
 through the pusher positions and velocities of the plan's rows (knots, and midpoints
-with collocation). Controller ``tvlqr`` (:mod:`study.control`): the same curve with the
-sphere's centre a radius out from the plan's pusher point, plus the time-varying LQR
-correction computed from the measured state at its control period. Controller ``mpc``
+with collocation), with the sphere's centre a radius out from the plan's pusher point (the
+plan's point is where the sphere touches the slider). Controller ``tvlqr``
+(:mod:`study.control`): the same curve plus the time-varying LQR correction computed from
+the measured state at its control period. Controller ``mpc``
 (:mod:`study.mpc`): the same, the correction a receding-horizon QP's first move. Success:
 the slider's final pose is within ``tol_pos`` (m) and ``tol_theta`` (rad) of the plan's
 final pose, and the pusher never penetrates the slider deeper than ``PENETRATION_TOL``.
@@ -207,7 +211,7 @@ def build(scenario: Scenario, commanded=None, world: dict[str, Any] | None = Non
 
     builder = DiagramBuilder()
     plant, scene = AddMultibodyPlant(
-        MultibodyPlantConfig(time_step=TIME_STEP, discrete_contact_approximation="sap", contact_model="point"),
+        MultibodyPlantConfig(time_step=TIME_STEP, discrete_contact_approximation="lagged", contact_model="point"),
         builder,
     )
     w = NOMINAL | (world or {})
@@ -287,7 +291,7 @@ def contact_normals(scenario: Scenario, rows: dict[str, np.ndarray]) -> np.ndarr
     where the plan pushes, the normals of the sides weighted by their planned normal forces
     (a corner push takes the force-weighted bisector); elsewhere the direction from the
     boundary to the point, or, for a point on the boundary without force, the direction of
-    the nearest row in time that has one."""
+    the nearest row in time that has one (none if no row has one)."""
     from problems import geometry as geo
 
     V = np.asarray(scenario.vertices, float)
@@ -317,6 +321,8 @@ def contact_normals(scenario: Scenario, rows: dict[str, np.ndarray]) -> np.ndarr
                 body[j] = pb - q
     pushed = np.flatnonzero(np.isfinite(body[:, 0]))
     out = np.zeros((2, n_rows))
+    if not len(pushed):
+        return out
     for j in range(n_rows):
         b = body[j] if np.isfinite(body[j, 0]) else body[pushed[np.argmin(np.abs(rows["t"][pushed] - rows["t"][j]))]]
         th = rows["theta_s"][j]
@@ -325,18 +331,16 @@ def contact_normals(scenario: Scenario, rows: dict[str, np.ndarray]) -> np.ndarr
     return out
 
 
-def _commanded(rows: dict[str, np.ndarray], scenario: Scenario | None = None):
+def _commanded(rows: dict[str, np.ndarray], scenario: Scenario):
     """Cubic Hermite through the plan's pusher positions and velocities, then held at the last
-    position for ``SETTLE`` s. With ``scenario`` (the ``tvlqr`` controller's base command) the
-    plan's pusher point becomes the sphere's surface point: the centre sits a radius out along
-    :func:`contact_normals`."""
+    position for ``SETTLE`` s. The plan's pusher point becomes the sphere's surface point: the
+    centre sits a radius out along :func:`contact_normals`."""
     from pydrake.trajectories import PiecewisePolynomial
 
     t = np.asarray(rows["t"], float)
     p = np.vstack([rows["x_p"], rows["y_p"]])
     v = np.vstack([rows["vx_p"], rows["vy_p"]])
-    if scenario is not None:
-        p = p + PUSHER_RADIUS * contact_normals(scenario, rows)
+    p = p + PUSHER_RADIUS * contact_normals(scenario, rows)
     t = np.r_[t, t[-1] + SETTLE]
     p = np.c_[p, p[:, -1]]
     v = np.c_[v, np.zeros(2)]
@@ -398,7 +402,7 @@ def simulate(
         controller = make_controller(scenario, rows, ex)
     else:
         controller.reset()
-    path = _commanded(rows, scenario if controller is not None else None)
+    path = _commanded(rows, scenario)
     w = NOMINAL | (world or {})
     diagram, plant, slider, (jx, jy), z0 = build(scenario, path, w, offset_input=controller is not None)
     start = np.asarray(scenario.start, float) + np.asarray(w["pose_offset"], float)

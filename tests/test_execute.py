@@ -115,6 +115,50 @@ def test_a_straight_push_through_the_centre_of_mass_does_not_turn_the_slider():
     assert abs(np.degrees(RollPitchYaw(pose.rotation()).yaw_angle())) < 0.5
 
 
+def test_a_steady_push_presses_with_the_coulomb_force_without_bouncing():
+    # Oracle: Coulomb. A slider pushed at constant speed needs the force mu m g, all the time.
+    # With the sap approximation's contact the stiffly driven sphere bounces off the face: in
+    # contact in 43 % of the steps, with peaks of 3.4 mu m g (docs/execution.md, "Contact").
+    from pydrake.systems.analysis import Simulator
+    from pydrake.trajectories import PiecewisePolynomial
+
+    from problems import load_scenario
+    from study.execute import PUSHER_RADIUS, TIME_STEP, build
+
+    sc = load_scenario("seed")
+    x0 = -0.05 - PUSHER_RADIUS  # touching the face x = -5 cm
+    path = PiecewisePolynomial.CubicHermite(
+        [0.0, 0.1, 0.6],
+        np.array([[x0, x0 + 0.005, x0 + 0.055], [0.0, 0.0, 0.0]]),
+        np.array([[0.0, 0.1, 0.1], [0.0, 0.0, 0.0]]),
+    )
+    from pydrake.math import RigidTransform
+
+    diagram, plant, slider, (jx, _), z0 = build(sc, path)
+    sim = Simulator(diagram)
+    pctx = plant.GetMyMutableContextFromRoot(sim.get_mutable_context())
+    plant.SetFreeBodyPose(pctx, slider, RigidTransform([0.0, 0.0, z0]))
+    jx.set_translation(pctx, x0)
+    forces = []
+    for t in np.arange(0.2, 0.6, TIME_STEP):
+        sim.AdvanceTo(t)
+        contacts = plant.get_contact_results_output_port().Eval(pctx)
+        push = 0.0
+        for k in range(contacts.num_point_pair_contacts()):
+            info = contacts.point_pair_contact_info(k)
+            if {plant.get_body(info.bodyA_index()).name(), plant.get_body(info.bodyB_index()).name()} == {
+                "slider",
+                "tip",
+            }:
+                push = abs(info.contact_force()[0])
+        forces.append(push)
+    forces = np.array(forces)
+    mu_m_g = sc.mu_table * sc.mass * 9.81
+    assert np.mean(forces > 0) > 0.95  # in contact throughout
+    assert np.mean(forces) == pytest.approx(mu_m_g, rel=0.01)
+    assert forces.max() < 1.2 * mu_m_g
+
+
 def _collocation_plan(tmp_path_factory, scenario: str):
     """``scenario`` solved by collocation (complementarity friction) into a plan folder."""
     out = tmp_path_factory.mktemp("exec") / scenario
@@ -277,19 +321,21 @@ def corner_plan(tmp_path_factory):
 
 
 @pytest.mark.slow
-def test_feedback_keeps_the_corner_push_that_open_loop_loses(corner_plan, tmp_path):
-    # Oracle: Drake. Without the corner mode TVLQR ended 329 mm off on this plan (its sticking
-    # model pins the sphere at the corner, which the simulator does not); without the corner
-    # mode's tilt it ends 3.7 degrees off (docs/execution.md).
+def test_the_seed_corner_push_executes_within_tolerance_open_loop_and_with_feedback(corner_plan, tmp_path):
+    # Oracle: Drake. The seed task's faithful collocation plan pushes the square at its corner
+    # along the diagonal, an unstable push: with the sphere's centre at the plan's point
+    # instead of a radius out it slides off the corner and ends 44 mm off, and with the sap
+    # approximation's bouncing contact 13 mm and 8 degrees (docs/execution.md).
+    doc = json.loads((corner_plan / "result.json").read_text())
+    assert doc["success"] and doc["faithful"], doc["metrics"]
     errors, success = {}, {}
     for controller in ("open-loop", "tvlqr", "mpc"):
         r = run("execute", str(corner_plan), "--controller", controller, "--out", str(tmp_path / controller))
         assert r.returncode in (0, 1), r.stdout + r.stderr
         (o,) = json.loads((tmp_path / controller / "execution.json").read_text())["outcomes"]
-        errors[controller] = (o["error_pos"], np.degrees(o["error_theta"]))
+        errors[controller] = (o["error_pos"], np.degrees(o["error_theta"]), o["max_penetration"])
         success[controller] = o["success"]
-    assert errors["open-loop"][0] > 0.03, errors
-    assert success["tvlqr"] and success["mpc"], errors  # within 5 mm and 3 degrees of the plan
+    assert all(success.values()), errors  # within 5 mm and 3 degrees of the plan, no penetration
 
 
 def _corner_controller(theta: float, omega: float = 0.0):
