@@ -26,8 +26,7 @@ Model per mode (the pusher's acceleration u is the input, as in the plan):
 At a planned corner push the command has a corner mode (:meth:`TVLQR._corner`): the sphere
 is not pinned across the push direction there, as the sticking model has it, so across that
 direction the command follows the measured corner and only its part along it is the
-feedback's, and the sphere turns about the corner against the slider's angle error; a first
-push at a corner is approached in the slider's measured frame.
+feedback's; a first push at a corner is approached in the slider's measured frame.
 
 Table friction is the smoothed Coulomb law ``f_i = -mu_t N_i v_i / sqrt(|v_i|^2 + delta^2)``
 (``SPEED_SMOOTHING``), which a linearisation needs. Along the plan the model is linearised,
@@ -67,10 +66,7 @@ class Tracking:
     ``q_pose`` weighs the slider's (x, y, theta) error (1/m^2, 1/m^2, 1/rad^2), ``q_velocity``
     its velocity error (s^2/m^2, ..., s^2/rad^2), ``q_pusher`` the pusher's position and
     velocity error; ``r`` the pusher acceleration correction (s^4/m^2); the final
-    state weight is ``final_factor`` times the running one; ``period`` (s) is the control period.
-    ``corner_tilt`` (rad per rad, rad per rad/s) and ``max_tilt`` (rad) are the corner mode's
-    turn of the sphere about the corner against the slider's angle and angular-velocity error
-    (:meth:`TVLQR._corner`)."""
+    state weight is ``final_factor`` times the running one; ``period`` (s) is the control period."""
 
     q_pose: tuple[float, float, float] = (1e3, 1e3, 10.0)
     q_velocity: tuple[float, float, float] = (10.0, 10.0, 1.0)
@@ -78,16 +74,14 @@ class Tracking:
     r: float = 0.1
     final_factor: float = 10.0
     period: float = 0.002
-    corner_tilt: tuple[float, float] = (3.0, 0.4)
-    max_tilt: float = float(np.radians(30.0))
 
     def __post_init__(self) -> None:
         check_field_types(self, "tracking")
-        for name in ("q_pose", "q_velocity", "q_pusher", "corner_tilt"):
+        for name in ("q_pose", "q_velocity", "q_pusher"):
             values = getattr(self, name)
             if not all(isinstance(v, int | float) and math.isfinite(v) and v >= 0 for v in values):
                 raise ValueError(f"tracking.{name}: entries >= 0, got {values!r}")
-        for name in ("r", "final_factor", "period", "max_tilt"):
+        for name in ("r", "final_factor", "period"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise ValueError(f"tracking.{name}: must be > 0, got {v!r}")
@@ -204,15 +198,14 @@ class TVLQR:
     def reset(self) -> None:
         self.dp = np.zeros(2)  # the command's offset from the plan's pusher path (m, m/s)
         self.dv = np.zeros(2)
-        self.tilt = np.zeros(2)  # m: the corner mode's turn of the sphere, added to dp for one period
         self._at_corner = False
         self.last_t = 0.0
         self.effort = 0.0  # integral of |u - u_plan|^2 dt (m^2/s^3)
 
     def offset(self) -> np.ndarray:
         """The pusher command's offset from the plan's path for the coming period:
-        [dx, dy, dvx, dvy] (m, m/s), ``dp`` plus the corner mode's ``tilt``, and ``dv``."""
-        return np.r_[self.dp + self.tilt, self.dv]
+        [dx, dy, dvx, dvy] (m, m/s)."""
+        return np.r_[self.dp, self.dv]
 
     def row_at(self, t: float) -> int:
         """The last plan row at or before time t (clipped to the plan)."""
@@ -276,35 +269,19 @@ class TVLQR:
 
     def _corner(self, t: float, x: np.ndarray) -> None:
         """The corner mode of the command. At a corner the sphere is not pinned across the push
-        direction n, as the sticking model has it: moving across n turns its contact normal
-        (docs/execution.md). So while the plan pushes at a corner the offset keeps the
-        feedback's part along n and follows the measured corner across it, and the sphere
-        is turned about the corner by
-
-            alpha = s (k_theta e_theta + k_omega e_omega),  |alpha| <= max_tilt,
-
-        its centre moved from ``corner + rho n`` to ``corner + rho R(alpha) n`` (``tilt``). The
-        push's direction turns with it, and so its torque about the centre of mass,
-        ``tau = r x f``, by ``dtau/dalpha = |f| (r . d)`` (r from the centre of mass to the
-        corner, d = -n the push direction); s = -sign(r . d) makes the turn oppose the slider's
-        angle error e_theta and angular-velocity error e_omega (``Tracking.corner_tilt``).
-        Before a first push at a corner the pusher aims at the plan's point on the measured
-        slider; leaving a corner it keeps its place and drops the offset's speed."""
+        direction n, as the sticking model has it: moving across n drags the corner sideways
+        or slides the sphere around it (docs/execution.md). So while the plan pushes at a
+        corner the offset keeps the feedback's part along n and follows the measured corner
+        across it. Before a first push at a corner the pusher aims at the plan's point on the
+        measured slider; leaving a corner it keeps its place and drops the offset's speed."""
         row = self.row_at(t)
         x_plan = self.plan_at(t)[0]
         at_corner = bool(self.corner_row[row])
-        self.tilt = np.zeros(2)
         if at_corner:
             n = self.normals[:, row]
             across = np.array([-n[1], n[0]])
             self.dp = (self.dp @ n) * n + ((x[3:5] - x_plan[3:5]) @ across) * across
             self.dv = (self.dv @ n) * n + ((x[8:10] - x_plan[8:10]) @ across) * across
-            lever = (x[3:5] - x[0:2]) @ -n  # r . d
-            k_theta, k_omega = self.tracking.corner_tilt
-            e_theta = wrap_angle(x[2] - x_plan[2])
-            alpha = -np.sign(lever) * (k_theta * e_theta + k_omega * (x[7] - x_plan[7]))
-            alpha = float(np.clip(alpha, -self.tracking.max_tilt, self.tracking.max_tilt))
-            self.tilt = PUSHER_RADIUS * (_rot(alpha) @ n - n)
         elif self._at_corner:
             self.dv = np.zeros(2)
         elif self.corner_first and t < self.first_push:

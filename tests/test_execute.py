@@ -338,56 +338,6 @@ def test_the_seed_corner_push_executes_within_tolerance_open_loop_and_with_feedb
     assert all(success.values()), errors  # within 5 mm and 3 degrees of the plan, no penetration
 
 
-def _corner_controller(theta: float, omega: float = 0.0):
-    """A TVLQR holding only the corner mode's data: the seed square's lower-left corner pushed
-    along the diagonal, the slider at the origin turned by theta (rad) at omega (rad/s), the
-    plan at theta = 0. Returns (controller, measured state, n)."""
-    from study.control import TVLQR, Tracking
-
-    ctl = TVLQR.__new__(TVLQR)
-    ctl.t_plan = np.array([0.0, 1.0])
-    ctl.corner_row = np.array([True, True])
-    n = np.array([-1.0, -1.0]) / np.sqrt(2)  # the sphere's centre sits down-left of the corner
-    ctl.normals = np.c_[n, n]
-    ctl.plan_at = lambda t: (np.zeros(10), np.zeros(2), 1)
-    ctl.tracking = Tracking()
-    ctl.reset()
-    c, s = np.cos(theta), np.sin(theta)
-    x = np.zeros(10)
-    x[2], x[7] = theta, omega
-    x[3:5] = np.array([[c, -s], [s, c]]) @ [-0.05, -0.05]  # the measured corner
-    return ctl, x, n
-
-
-@pytest.mark.parametrize("theta, omega", [(0.03, 0.0), (-0.03, 0.0), (0.0, 0.5), (0.0, -0.5)])
-def test_the_corner_tilt_turns_the_push_to_oppose_the_slider_s_rotation(theta, omega):
-    # Oracle: the planar torque of a push of direction d at the corner, tau = r x d
-    # (r from the centre of mass to the corner); a wrong sign turns the push with the error.
-    from study.execute import PUSHER_RADIUS
-
-    ctl, x, n = _corner_controller(theta, omega)
-    ctl._corner(0.5, x)
-    centre = n + ctl.tilt / PUSHER_RADIUS  # the direction of the sphere's centre from the corner
-    assert np.linalg.norm(centre) == pytest.approx(1.0)  # turned about the corner, not moved off it
-    r = x[3:5] - x[0:2]
-
-    def torque(d):
-        return r[0] * d[1] - r[1] * d[0]
-
-    error = theta + omega  # both enter with the same sign
-    assert np.sign(torque(-centre) - torque(-n)) == -np.sign(error)  # the push turns against the error
-
-
-def test_the_corner_tilt_is_bounded():
-    from study.execute import PUSHER_RADIUS
-
-    ctl, x, n = _corner_controller(1.0)  # a 57 degree error: the turn saturates
-    ctl._corner(0.5, x)
-    centre = n + ctl.tilt / PUSHER_RADIUS
-    turn = np.degrees(np.arccos(np.clip(centre @ n, -1, 1)))
-    assert turn == pytest.approx(np.degrees(ctl.tracking.max_tilt))
-
-
 def test_the_corner_mode_keeps_the_push_direction_and_follows_the_corner_across_it():
     from study.control import TVLQR, Tracking
 
