@@ -119,6 +119,7 @@ def test_a_steady_push_presses_with_the_coulomb_force_without_bouncing():
     # Oracle: Coulomb. A slider pushed at constant speed needs the force mu m g, all the time.
     # With the sap approximation's contact the stiffly driven sphere bounces off the face: in
     # contact in 43 % of the steps, with peaks of 3.4 mu m g (docs/execution.md, "Contact").
+    from pydrake.math import RigidTransform
     from pydrake.systems.analysis import Simulator
     from pydrake.trajectories import PiecewisePolynomial
 
@@ -132,8 +133,6 @@ def test_a_steady_push_presses_with_the_coulomb_force_without_bouncing():
         np.array([[x0, x0 + 0.005, x0 + 0.055], [0.0, 0.0, 0.0]]),
         np.array([[0.0, 0.1, 0.1], [0.0, 0.0, 0.0]]),
     )
-    from pydrake.math import RigidTransform
-
     diagram, plant, slider, (jx, _), z0 = build(sc, path)
     sim = Simulator(diagram)
     pctx = plant.GetMyMutableContextFromRoot(sim.get_mutable_context())
@@ -146,10 +145,8 @@ def test_a_steady_push_presses_with_the_coulomb_force_without_bouncing():
         push = 0.0
         for k in range(contacts.num_point_pair_contacts()):
             info = contacts.point_pair_contact_info(k)
-            if {plant.get_body(info.bodyA_index()).name(), plant.get_body(info.bodyB_index()).name()} == {
-                "slider",
-                "tip",
-            }:
+            bodies = {plant.get_body(info.bodyA_index()).name(), plant.get_body(info.bodyB_index()).name()}
+            if bodies == {"slider", "tip"}:
                 push = abs(info.contact_force()[0])
         forces.append(push)
     forces = np.array(forces)
