@@ -26,7 +26,10 @@ Model per mode (the pusher's acceleration u is the input, as in the plan):
 At a planned corner push the command has a corner mode (:meth:`TVLQR._corner`): the sphere
 is not pinned across the push direction there, as the sticking model has it, so across that
 direction the command follows the measured corner and only its part along it is the
-feedback's; a first push at a corner is approached in the slider's measured frame.
+feedback's. Across it the sphere drags the corner: a sideways speed relative to the corner
+gives a sideways friction force of up to ``mu_p lambda``, which a second LQR, on the slider
+alone with that force as its input, asks for. A first push at a corner is approached in the
+slider's measured frame.
 
 Table friction is the smoothed Coulomb law ``f_i = -mu_t N_i v_i / sqrt(|v_i|^2 + delta^2)``
 (``SPEED_SMOOTHING``), which a linearisation needs. Along the plan the model is linearised,
@@ -49,7 +52,7 @@ from scipy.linalg import expm
 
 from problems.fields import check_field_types
 from problems.pushing.friction import SPEED_SMOOTHING
-from problems.pushing.model import SliderModel
+from problems.pushing.model import J, SliderModel, cross, rot
 from problems.scenario import Scenario
 from study.execute import PUSHER_RADIUS, closest_boundary_point, contact_normals, wrap_angle
 from study.lqr import tvlqr_gains
@@ -66,7 +69,11 @@ class Tracking:
     ``q_pose`` weighs the slider's (x, y, theta) error (1/m^2, 1/m^2, 1/rad^2), ``q_velocity``
     its velocity error (s^2/m^2, ..., s^2/rad^2), ``q_pusher`` the pusher's position and
     velocity error; ``r`` the pusher acceleration correction (s^4/m^2); the final
-    state weight is ``final_factor`` times the running one; ``period`` (s) is the control period."""
+    state weight is ``final_factor`` times the running one; ``period`` (s) is the control period.
+    The corner mode's drag (:meth:`TVLQR._corner`): ``corner_q_pose`` weighs the slider's pose
+    error and ``corner_r`` (1/N^2) the sideways force at the corner in its LQR, and
+    ``corner_speed`` (m/s) is the sphere's sideways speed relative to the corner that asks for
+    the full friction force ``mu_p lambda``."""
 
     q_pose: tuple[float, float, float] = (1e3, 1e3, 10.0)
     q_velocity: tuple[float, float, float] = (10.0, 10.0, 1.0)
@@ -74,14 +81,17 @@ class Tracking:
     r: float = 0.1
     final_factor: float = 10.0
     period: float = 0.002
+    corner_q_pose: tuple[float, float, float] = (1e4, 1e4, 10.0)
+    corner_r: float = 1e-2
+    corner_speed: float = 0.01
 
     def __post_init__(self) -> None:
         check_field_types(self, "tracking")
-        for name in ("q_pose", "q_velocity", "q_pusher"):
+        for name in ("q_pose", "q_velocity", "q_pusher", "corner_q_pose"):
             values = getattr(self, name)
             if not all(isinstance(v, int | float) and math.isfinite(v) and v >= 0 for v in values):
                 raise ValueError(f"tracking.{name}: entries >= 0, got {values!r}")
-        for name in ("r", "final_factor", "period"):
+        for name in ("r", "final_factor", "period", "corner_r", "corner_speed"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise ValueError(f"tracking.{name}: must be > 0, got {v!r}")
@@ -122,6 +132,19 @@ class ModeDynamics:
         self._stick_force = ca.Function(
             "stick_force", [x, u], [ca.substitute(model.push_force_body(lam, ft), f, f_stick)]
         )
+        # the slider alone, xs = (x, y, theta, vx, vy, omega), under a world force F at the body
+        # point pb (a corner push's vertex): m a = F + sum_i f_i, I alpha = (R pb) x F + sum_i (R r_i) x f_i
+        xs, force_w, pb = ca.SX.sym("xs", 6), ca.SX.sym("F", 2), ca.SX.sym("pb", 2)
+        R = rot(xs[2])
+        force, torque = force_w, cross(R @ pb, force_w)
+        for ri, Ni in zip(model.r, model.N, strict=True):
+            vi = xs[3:5] + xs[5] * (J @ (R @ ca.DM(ri)))
+            fi = -model.mu_t * Ni * vi / ca.sqrt(ca.sumsqr(vi) + speed_smoothing**2)
+            force, torque = force + fi, torque + cross(R @ ca.DM(ri), fi)
+        xsdot = ca.vertcat(xs[3:6], force / model.m, torque / model.I)
+        self._pushed = ca.Function(
+            "pushed", [xs, force_w, pb], [xsdot, ca.jacobian(xsdot, xs), ca.jacobian(xsdot, force_w)]
+        )
         self.functions = {
             k: ca.Function(f"mode_{k}", [x, u], [fx, ca.jacobian(fx, x), ca.jacobian(fx, u)]) for k, fx in modes.items()
         }
@@ -130,6 +153,12 @@ class ModeDynamics:
         """F_B (N, body frame): the pusher's force on the slider that keeps the sticking contact
         at state x under the pusher acceleration u."""
         return np.asarray(self._stick_force(x, u)).ravel()
+
+    def pushed(self, xs: np.ndarray, force: np.ndarray, point: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(f, A, B) of the slider alone (xs = x, y, theta, vx, vy, omega) under the world force
+        ``force`` (N) at the body point ``point`` (m): ``xs_dot = f``, A = df/dxs, B = df/dF."""
+        f, A, B = self._pushed(xs, force, point)
+        return np.asarray(f).ravel(), np.asarray(A), np.asarray(B)
 
     def linear(self, mode: int, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(f, A, B) of ``mode`` at (x, u)."""
@@ -193,12 +222,41 @@ class TVLQR:
         pushing = np.flatnonzero(fn.max(axis=1) > FORCE_ON)
         self.first_push = self.t_plan[pushing[0]] if len(pushing) else np.inf
         self.corner_first = bool(len(pushing) and self.corner_row[pushing[0]])
+        self._corner_gains(dyn, rows, fn)
         self.reset()
+
+    def _corner_gains(self, dyn: ModeDynamics, rows: dict[str, np.ndarray], fn: np.ndarray) -> None:
+        """The corner drag's LQR: the slider alone (:meth:`ModeDynamics.pushed`) under the plan's
+        force at the corner plus a sideways force ``f_s`` (N) along ``(-n_y, n_x)``, the input,
+        zero-order hold over the control period, no input off the corner rows; its gains
+        ``K_corner`` (1 x 6 per control instant) and the plan's push force ``push_force`` (N)."""
+        tr, model = self.tracking, dyn.model
+        ft = np.column_stack(
+            [np.nan_to_num(np.asarray(rows.get(f"ft_{k}", np.zeros(len(fn))), float)) for k in range(model.M)]
+        )
+        self.push_force = np.zeros(len(self.times))
+        A_d, B_d = [], []
+        for i, t in enumerate(self.times):
+            x, row = self.plan_at(t)[0], self.row_at(t)
+            R = _rot(x[2])
+            force = R @ (ft[row] @ model.t - fn[row] @ model.n) if self.corner_row[row] else np.zeros(2)
+            _, A, B_force = dyn.pushed(x[[0, 1, 2, 5, 6, 7]], force, R.T @ (x[3:5] - x[0:2]))
+            n = self.normals[:, row]
+            B = B_force @ np.array([[-n[1]], [n[0]]]) if self.corner_row[row] else np.zeros((6, 1))
+            self.push_force[i] = float(np.linalg.norm(force))
+            M = np.zeros((7, 7))
+            M[:6, :6], M[:6, 6:] = A, B
+            E = expm(M * tr.period)
+            A_d.append(E[:6, :6])
+            B_d.append(E[:6, 6:])
+        Q = np.diag([*tr.corner_q_pose, *tr.q_velocity])
+        self.K_corner, _ = tvlqr_gains(A_d, B_d, Q, tr.corner_r * np.eye(1), tr.final_factor * Q)
 
     def reset(self) -> None:
         self.dp = np.zeros(2)  # the command's offset from the plan's pusher path (m, m/s)
         self.dv = np.zeros(2)
         self._at_corner = False
+        self.slip = 0.0  # m: the sphere's sideways offset from the corner that the drag built up
         self.last_t = 0.0
         self.effort = 0.0  # integral of |u - u_plan|^2 dt (m^2/s^3)
 
@@ -269,10 +327,15 @@ class TVLQR:
 
     def _corner(self, t: float, x: np.ndarray) -> None:
         """The corner mode of the command. At a corner the sphere is not pinned across the push
-        direction n, as the sticking model has it: moving across n drags the corner sideways
-        or slides the sphere around it (docs/execution.md). So while the plan pushes at a
-        corner the offset keeps the feedback's part along n and follows the measured corner
-        across it. Before a first push at a corner the pusher aims at the plan's point on the
+        direction n, as the sticking model has it (docs/execution.md). So while the plan pushes
+        at a corner the offset keeps the feedback's part along n and follows the measured corner
+        across it, plus a drag: the sphere moves sideways relative to the corner at
+
+            v_s = corner_speed * clip(f_s / (mu_p |F_plan|), -1, 1),   f_s = -K_corner e_slider,
+
+        so that its friction pulls the corner sideways with up to ``mu_p lambda`` where the
+        corner LQR (:meth:`_corner_gains`) asks for the sideways force f_s; its integral is
+        ``slip``. Before a first push at a corner the pusher aims at the plan's point on the
         measured slider; leaving a corner it keeps its place and drops the offset's speed."""
         row = self.row_at(t)
         x_plan = self.plan_at(t)[0]
@@ -280,8 +343,17 @@ class TVLQR:
         if at_corner:
             n = self.normals[:, row]
             across = np.array([-n[1], n[0]])
-            self.dp = (self.dp @ n) * n + ((x[3:5] - x_plan[3:5]) @ across) * across
-            self.dv = (self.dv @ n) * n + ((x[8:10] - x_plan[8:10]) @ across) * across
+            if not self._at_corner:
+                self.slip = 0.0
+            k = min(int(t / self.tracking.period + 1e-9), len(self.K_corner) - 1)
+            error = np.r_[x[0:3] - x_plan[0:3], x[5:8] - x_plan[5:8]]
+            error[2] = wrap_angle(error[2])
+            f_side = -float((self.K_corner[k] @ error)[0])
+            cap = self.scenario.mu_pusher * max(self.push_force[k], FORCE_ON)
+            v_side = self.tracking.corner_speed * float(np.clip(f_side / cap, -1.0, 1.0))
+            self.slip += v_side * self.tracking.period
+            self.dp = (self.dp @ n) * n + ((x[3:5] - x_plan[3:5]) @ across + self.slip) * across
+            self.dv = (self.dv @ n) * n + ((x[8:10] - x_plan[8:10]) @ across + v_side) * across
         elif self._at_corner:
             self.dv = np.zeros(2)
         elif self.corner_first and t < self.first_push:

@@ -335,7 +335,38 @@ def test_the_seed_corner_push_executes_within_tolerance_open_loop_and_with_feedb
     assert all(success.values()), errors  # within 5 mm and 3 degrees of the plan, no penetration
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("theta", [0.03, -0.03])
+def test_the_corner_drag_turns_a_turned_slider_back(corner_plan, theta):
+    # Oracle: the planar torque of a sideways force f at the corner, tau = r x f (r from the
+    # centre of mass to the corner). The sphere moving sideways relative to the corner drags
+    # it that way; from a slider turned by theta alone the drag's torque opposes theta.
+    import pandas as pd
+
+    from problems import Scenario
+    from study.control import TVLQR
+
+    doc = json.loads((corner_plan / "result.json").read_text())
+    frame = pd.read_csv(corner_plan / "trajectory.csv")
+    rows = {c: pd.to_numeric(frame[c], errors="coerce").to_numpy(float) for c in frame.columns if c != "point"}
+    ctl = TVLQR(Scenario.from_dict(doc["scenario"]), rows)
+    corner = np.flatnonzero(ctl.corner_row)
+    t = 0.5 * (ctl.t_plan[corner[0]] + ctl.t_plan[corner[-1]])  # mid-push
+    x = ctl.plan_at(t)[0]
+    c, s = np.cos(theta), np.sin(theta)
+    x[3:5] = x[0:2] + np.array([[c, -s], [s, c]]) @ (x[3:5] - x[0:2])  # the turned slider's corner
+    x[2] += theta
+    ctl._at_corner = True  # already pushing
+    ctl._corner(t, x)
+    n = ctl.normals[:, ctl.row_at(t)]
+    pull = (ctl.slip / ctl.tracking.period) * np.array([-n[1], n[0]])  # the sphere's sideways speed
+    r = x[3:5] - x[0:2]
+    assert np.linalg.norm(pull) > 0
+    assert np.sign(r[0] * pull[1] - r[1] * pull[0]) == -np.sign(theta)
+
+
 def test_the_corner_mode_keeps_the_push_direction_and_follows_the_corner_across_it():
+    from problems import load_scenario
     from study.control import TVLQR, Tracking
 
     ctl = TVLQR.__new__(TVLQR)  # only the corner mode's data, no plan to linearise
@@ -345,6 +376,8 @@ def test_the_corner_mode_keeps_the_push_direction_and_follows_the_corner_across_
     ctl.normals = np.c_[n, n]
     ctl.plan_at = lambda t: (np.zeros(10), np.zeros(2), 1)
     ctl.tracking = Tracking()
+    ctl.scenario = load_scenario("seed")
+    ctl.K_corner, ctl.push_force = np.zeros((1, 1, 6)), np.ones(1)  # the slider on its plan: no drag
     ctl.reset()
     ctl.dp, ctl.dv = np.array([3e-3, 1e-3]), np.array([0.02, 0.0])  # the feedback's offset
     x = np.zeros(10)
