@@ -231,10 +231,13 @@ class TVLQR:
         zero-order hold over the control period, no input off the corner rows; its gains
         ``K_corner`` (1 x 6 per control instant) and the plan's push force ``push_force`` (N)."""
         tr, model = self.tracking, dyn.model
+        self.push_force = np.zeros(len(self.times))
+        if not self.corner_row.any():  # no corner push: no drag
+            self.K_corner = np.zeros((len(self.times), 1, 6))
+            return
         ft = np.column_stack(
             [np.nan_to_num(np.asarray(rows.get(f"ft_{k}", np.zeros(len(fn))), float)) for k in range(model.M)]
         )
-        self.push_force = np.zeros(len(self.times))
         A_d, B_d = [], []
         for i, t in enumerate(self.times):
             x, row = self.plan_at(t)[0], self.row_at(t)
