@@ -214,18 +214,21 @@ class TVLQR:
         # corner pushes: rows where more than one side carries the planned force, the direction of
         # the sphere's centre from the plan's point (world), and whether the first push is one
         n_rows = len(self.t_plan)
-        fn = np.column_stack(
-            [np.nan_to_num(np.asarray(rows.get(f"fn_{k}", np.zeros(n_rows)), float)) for k in range(dyn.model.M)]
+        fn, ft = (
+            np.column_stack(
+                [np.nan_to_num(np.asarray(rows.get(f"{c}_{k}", np.zeros(n_rows)), float)) for k in range(dyn.model.M)]
+            )
+            for c in ("fn", "ft")
         )
         self.corner_row = (fn > FORCE_ON).sum(axis=1) > 1
         self.normals = contact_normals(scenario, rows)
         pushing = np.flatnonzero(fn.max(axis=1) > FORCE_ON)
         self.first_push = self.t_plan[pushing[0]] if len(pushing) else np.inf
         self.corner_first = bool(len(pushing) and self.corner_row[pushing[0]])
-        self._corner_gains(dyn, rows, fn)
+        self._corner_gains(dyn, fn, ft)
         self.reset()
 
-    def _corner_gains(self, dyn: ModeDynamics, rows: dict[str, np.ndarray], fn: np.ndarray) -> None:
+    def _corner_gains(self, dyn: ModeDynamics, fn: np.ndarray, ft: np.ndarray) -> None:
         """The corner drag's LQR: the slider alone (:meth:`ModeDynamics.pushed`) under the plan's
         force at the corner plus a sideways force ``f_s`` (N) along ``(-n_y, n_x)``, the input,
         zero-order hold over the control period, no input off the corner rows; its gains
@@ -235,9 +238,6 @@ class TVLQR:
         if not self.corner_row.any():  # no corner push: no drag
             self.K_corner = np.zeros((len(self.times), 1, 6))
             return
-        ft = np.column_stack(
-            [np.nan_to_num(np.asarray(rows.get(f"ft_{k}", np.zeros(len(fn))), float)) for k in range(model.M)]
-        )
         A_d, B_d = [], []
         for i, t in enumerate(self.times):
             x, row = self.plan_at(t)[0], self.row_at(t)
@@ -348,10 +348,8 @@ class TVLQR:
             across = np.array([-n[1], n[0]])
             if not self._at_corner:
                 self.slip = 0.0
-            k = min(int(t / self.tracking.period + 1e-9), len(self.K_corner) - 1)
-            error = np.r_[x[0:3] - x_plan[0:3], x[5:8] - x_plan[5:8]]
-            error[2] = wrap_angle(error[2])
-            f_side = -float((self.K_corner[k] @ error)[0])
+            k, _, dx = self.deviation(t, x)
+            f_side = -float((self.K_corner[k] @ dx[[0, 1, 2, 5, 6, 7]])[0])  # the slider's deviation
             cap = self.scenario.mu_pusher * max(self.push_force[k], FORCE_ON)
             v_side = self.tracking.corner_speed * float(np.clip(f_side / cap, -1.0, 1.0))
             self.slip += v_side * self.tracking.period

@@ -378,6 +378,7 @@ def test_the_corner_mode_keeps_the_push_direction_and_follows_the_corner_across_
     ctl.tracking = Tracking()
     ctl.scenario = load_scenario("seed")
     ctl.K_corner, ctl.push_force = np.zeros((1, 1, 6)), np.ones(1)  # the slider on its plan: no drag
+    ctl.A_d = [np.eye(10)]  # one control instant
     ctl.reset()
     ctl.dp, ctl.dv = np.array([3e-3, 1e-3]), np.array([0.02, 0.0])  # the feedback's offset
     x = np.zeros(10)
