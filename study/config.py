@@ -296,29 +296,27 @@ def _check_scenarios(g: dict[str, Any], where: str) -> None:
                     raise _err(f"{where}.random_goals", f"the goal {list(corner)} for {sc.name}: {exc}") from None
 
 
-def code_version() -> str:
-    """Git revision of the package (``+dirty`` when the tree has changes), else the package version."""
+def code_version(root: Path | None = None) -> str:
+    """Revision of the last commit that changed the package's code (``+dirty`` when that code has local changes).
+
+    Only ``problems/``, ``solvers/``, ``study/`` and ``pyproject.toml`` count, so a commit that touches
+    tests, docs or results keeps every run key. Outside a git checkout: the package version.
+    ``root`` is the checkout (default: the one this package is imported from).
+    """
     import subprocess
 
-    root = Path(__file__).resolve().parent.parent
+    root = Path(__file__).resolve().parent.parent if root is None else root
+    code = ["problems", "solvers", "study", "pyproject.toml"]
     try:
         rev = subprocess.run(
-            ["git", "-C", str(root), "rev-parse", "--short=12", "HEAD"], capture_output=True, text=True, timeout=10
+            ["git", "-C", str(root), "log", "-1", "--format=%h", "--abbrev=12", "--", *code],
+            capture_output=True,
+            text=True,
+            timeout=10,
         )
-        if rev.returncode == 0:
+        if rev.returncode == 0 and rev.stdout.strip():
             dirty = subprocess.run(
-                [
-                    "git",
-                    "-C",
-                    str(root),
-                    "status",
-                    "--porcelain",
-                    "--untracked-files=no",
-                    "--",
-                    "problems",
-                    "solvers",
-                    "study",
-                ],
+                ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no", "--", *code],
                 capture_output=True,
                 text=True,
                 timeout=10,

@@ -61,19 +61,17 @@ def test_our_hermite_simpson_matches_drake_direct_collocation():
     np.testing.assert_allclose(a["U"], b["U"], atol=1e-7)
 
 
-@pytest.mark.slow
 def test_a_run_leaves_no_files_behind(tmp_path, monkeypatch):
     # SNOPT writes fort.* files into the working directory unless its print file is placed
     import tempfile
     from pathlib import Path
 
-    from problems import build_pushing, load_scenario
+    from problems.macmpec import PROBLEMS
     from study.relaxation import relax
 
     monkeypatch.chdir(tmp_path)
     before = set(Path(tempfile.gettempdir()).glob("pushstudy-snopt-*"))
-    mpcc = build_pushing(load_scenario("seed"))
-    nlp = relax(mpcc, "scholtes")
+    nlp = relax(PROBLEMS["bard1"](), "scholtes")
     res = get("snopt").solve(nlp, nlp.x0, np.r_[1e-2])
     assert res.status == "converged"
     assert list(tmp_path.iterdir()) == []

@@ -393,3 +393,34 @@ def test_execution_summary_and_pivot_on_hand_made_trials():
     pivot = tables.execution_pivot(summary, ["open-loop", "mpc"])
     assert list(pivot.columns[4:]) == ["open-loop s=0", "open-loop s=1", "mpc s=1"]
     assert pivot.iloc[0].tolist()[4:] == [1.0, 0.25, 0.75]
+
+
+def test_run_keys_follow_the_code_not_tests_or_docs(tmp_path):
+    # code_version is part of every run key: a commit to tests/ or docs/ keeps it, a commit to the code changes it
+    from study.config import code_version
+
+    def git(*args):
+        subprocess.run(
+            ["git", "-C", str(tmp_path), "-c", "user.name=t", "-c", "user.email=t@t", *args],
+            check=True,
+            capture_output=True,
+        )
+
+    for d in ("problems", "tests", "docs"):
+        (tmp_path / d).mkdir()
+        (tmp_path / d / "a.py").write_text("x = 1\n")
+    git("init", "-q")
+    git("add", ".")
+    git("commit", "-q", "-m", "first")
+    first = code_version(tmp_path)
+    assert first and "+dirty" not in first
+
+    for d in ("tests", "docs"):
+        (tmp_path / d / "a.py").write_text("x = 2\n")
+        git("commit", "-q", "-am", d)
+        assert code_version(tmp_path) == first
+
+    (tmp_path / "problems" / "a.py").write_text("x = 2\n")
+    assert code_version(tmp_path) == first + "+dirty"
+    git("commit", "-q", "-am", "code")
+    assert code_version(tmp_path) not in (first, first + "+dirty")
