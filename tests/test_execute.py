@@ -341,15 +341,9 @@ def test_the_corner_drag_turns_a_turned_slider_back(corner_plan, theta):
     # Oracle: the planar torque of a sideways force f at the corner, tau = r x f (r from the
     # centre of mass to the corner). The sphere moving sideways relative to the corner drags
     # it that way; from a slider turned by theta alone the drag's torque opposes theta.
-    import pandas as pd
-
-    from problems import Scenario
     from study.control import TVLQR
 
-    doc = json.loads((corner_plan / "result.json").read_text())
-    frame = pd.read_csv(corner_plan / "trajectory.csv")
-    rows = {c: pd.to_numeric(frame[c], errors="coerce").to_numpy(float) for c in frame.columns if c != "point"}
-    ctl = TVLQR(Scenario.from_dict(doc["scenario"]), rows)
+    ctl = TVLQR(*_plan_rows(corner_plan))
     corner = np.flatnonzero(ctl.corner_row)
     t = 0.5 * (ctl.t_plan[corner[0]] + ctl.t_plan[corner[-1]])  # mid-push
     x = ctl.plan_at(t)[0]
