@@ -11,7 +11,10 @@ The run stops early once a usable point is complementary to ``comp_tol``
 
 With ``polish_each_stage`` the polish is tried after every usable stage, and the run ends
 as soon as one is accepted (for starts that are already close to a solution, such as a
-collocation plan started from the Euler plan).
+collocation plan started from the Euler plan). Otherwise, with ``polish_stable`` (default),
+the polish is tried once two successive usable stages identify the same branch (the same
+smaller side of every pair), with at most ``stable_polish_max_iter`` iterations and once per
+branch: the late stages at small sigma mostly refine a branch that is already identified.
 
 Recovery: a failed stage is retried from the last good point at the geometric mean of the
 failed and the last good sigma, with a gentler reduction afterwards (``kappa <- sqrt(kappa)``),
@@ -38,6 +41,7 @@ from study.relaxation import SCHEMES, Branches, relax
 
 RULES = ("geometric", "superlinear")
 POLISH_MAX_ITER = 1000  # iterations of one polish (docs/relaxation.md)
+STABLE_POLISH_MAX_ITER = 200  # iterations of a polish tried on a stable branch before the schedule ends
 
 
 @dataclass(frozen=True)
@@ -55,6 +59,8 @@ class Schedule:
     polish: bool = True
     polish_each_stage: bool = False  # try the polish after every usable stage; stop once it is accepted
     polish_max_iter: int = POLISH_MAX_ITER  # the backend's iteration limit (``max_iter``) in a polish
+    polish_stable: bool = True  # try the polish once two successive usable stages identify the same branch
+    stable_polish_max_iter: int = STABLE_POLISH_MAX_ITER  # the iteration limit of such a polish
     feas_tol: float = 1e-6
     name: str = ""
 
@@ -72,8 +78,9 @@ class Schedule:
             raise ValueError(f"schedule.kappa: must be in (0, 1), got {self.kappa!r}")
         if self.sigma_min > self.sigma0:
             raise ValueError("schedule.sigma_min: must not exceed sigma0")
-        if int(self.polish_max_iter) < 1:
-            raise ValueError(f"schedule.polish_max_iter: must be >= 1, got {self.polish_max_iter!r}")
+        for key in ("polish_max_iter", "stable_polish_max_iter"):
+            if int(getattr(self, key)) < 1:
+                raise ValueError(f"schedule.{key}: must be >= 1, got {getattr(self, key)!r}")
         if int(self.max_stages) < 1 or int(self.max_recoveries) < 0:
             raise ValueError("schedule.max_stages must be >= 1 and schedule.max_recoveries >= 0")
         if not self.name:
@@ -173,9 +180,13 @@ def run(
     def remaining() -> float:  # CPU s left of time_limit
         return time_limit - (cpu_seconds() - t_start)
 
-    def polish(left: float | None) -> None:  # the polish, with ``left`` CPU s (None: no limit)
+    def polish(left: float | None, max_iter: int | None = None) -> None:  # with ``left`` CPU s (None: no limit)
         opts = options if left is None else dict(options or {}) | {"max_cpu_time": left}
-        _polish(mpcc, backend, out, opts, accept, sch.polish_max_iter)
+        _polish(mpcc, backend, out, opts, accept, sch.polish_max_iter if max_iter is None else max_iter)
+
+    def branch(x: np.ndarray) -> np.ndarray:  # the smaller side of each pair: True where G_i <= H_i
+        g, h = mpcc.pair_values(x)
+        return g <= h
 
     sch = schedule_from(schedule)
     backend = get_backend(solver)
@@ -190,6 +201,7 @@ def run(
     lam_x = lam_g = None
     out = ScheduleRun(x=x[:n], status="error", raw_status="not run", objective=float("nan"))
     sigma, kappa, last_good, recoveries, kind = sch.sigma0, sch.kappa, None, 0, "relax"
+    last_branch, polished_branches = None, []  # the last usable stage's branch; branches polished so far
     for index in range(int(sch.max_stages)):
         if time_limit is not None:
             left = remaining()
@@ -245,6 +257,18 @@ def run(
                 polish(left)
                 if out.polished:
                     return out
+            elif sch.polish_stable and sch.polish and mpcc.npairs:
+                now = branch(xb)
+                stable = last_branch is not None and np.array_equal(now, last_branch)
+                if stable and not any(np.array_equal(now, b) for b in polished_branches):
+                    left = None if time_limit is None else remaining()
+                    if left is not None and left <= 0:
+                        break
+                    polished_branches.append(now)
+                    polish(left, int(sch.stable_polish_max_iter))
+                    if out.polished:
+                        return out
+                last_branch = now
             sigma = sch.next_sigma(sigma, kappa)
         else:
             if sch.scheme == "exact" or recoveries >= sch.max_recoveries:

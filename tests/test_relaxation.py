@@ -94,7 +94,7 @@ def test_recovery_steps_sigma_back_up(flaky_backend):
     rec = solve(mpcc, solver="flaky", schedule={"scheme": "scholtes", "sigma0": 1e-1, "kappa": 0.1})
     kinds = [s["kind"] for s in rec.stages]
     assert "recovery" in kinds
-    failed_stage = next(s for s in rec.stages if not s["accepted"])
+    failed_stage = next(s for s in rec.stages if not s["accepted"] and s["kind"] == "relax")
     assert math.isclose(failed_stage["sigma"], 1e-3)
     recovery = rec.stages[kinds.index("recovery")]
     assert math.isclose(recovery["sigma"], math.sqrt(1e-3 * 1e-2))  # geometric mean of failed and last good
@@ -149,7 +149,7 @@ def test_polish_each_stage_stops_at_the_first_accepted_polish():
     def accept(x):
         return bool(validate(mpcc, x)["success"])
 
-    full = run(mpcc, "ipopt", {"scheme": "scholtes"}, accept=accept)
+    full = run(mpcc, "ipopt", {"scheme": "scholtes", "polish_stable": False}, accept=accept)
     early = run(mpcc, "ipopt", {"scheme": "scholtes", "polish_each_stage": True}, accept=accept)
     assert [s.kind for s in early.stages] == ["relax", "polish"]  # the first stage's branch is right
     assert early.polished and early.stages[-1].accepted
@@ -159,6 +159,27 @@ def test_polish_each_stage_stops_at_the_first_accepted_polish():
     never = run(mpcc, "ipopt", {"scheme": "scholtes", "polish_each_stage": True}, accept=lambda x: False)
     kinds = [s.kind for s in never.stages]
     assert kinds.count("relax") == len([s for s in full.stages if s.kind == "relax"]) and not never.polished
+
+
+def test_the_polish_follows_the_first_stable_branch_once():
+    """By default the polish is tried as soon as two successive stages identify the same
+    branch; a rejected one is not tried again on that branch, and the schedule goes on."""
+    from study.schedules import run
+
+    mpcc = PROBLEMS["kth3"]()
+
+    def accept(x):
+        return bool(validate(mpcc, x)["success"])
+
+    late = run(mpcc, "ipopt", {"scheme": "scholtes", "polish_stable": False}, accept=accept)
+    stable = run(mpcc, "ipopt", "scholtes", accept=accept)
+    assert [s.kind for s in stable.stages] == ["relax", "relax", "polish"]
+    assert stable.polished and len(stable.stages) < len(late.stages)
+    np.testing.assert_allclose(stable.x, KNOWN_POINTS["kth3"], atol=1e-8)
+    never = run(mpcc, "ipopt", "scholtes", accept=lambda x: False)
+    kinds = [s.kind for s in never.stages]
+    assert kinds.count("relax") == [s.kind for s in late.stages].count("relax") and not never.polished
+    assert kinds.count("polish") == 2  # once on the stable branch, once at the end
 
 
 @pytest.mark.parametrize("scheme", SCHEMES)
