@@ -381,6 +381,54 @@ def make_controller(scenario: Scenario, rows: dict[str, np.ndarray], execution: 
     return None
 
 
+def setup(scenario: Scenario, rows: dict[str, np.ndarray], world: dict[str, Any] | None = None, feedback: bool = False):
+    """A trial's simulator at t = 0, nothing simulated: the diagram of :func:`build` in
+    ``world`` (:meth:`Perturbation.draw`; None: nominal) with the pusher's commanded motion
+    (``feedback``: plus the exported ``pusher_offset`` input), the slider at the scenario's start
+    plus the world's pose offset and the pusher at the command's start. Returns (simulator,
+    diagram, plant, plant context, slider, joints, commanded path, world)."""
+    from pydrake.math import RigidTransform, RollPitchYaw
+    from pydrake.systems.analysis import Simulator
+
+    path = _commanded(rows, scenario)
+    w = NOMINAL | (world or {})
+    diagram, plant, slider, (jx, jy), z0 = build(scenario, path, w, offset_input=feedback)
+    start = np.asarray(scenario.start, float) + np.asarray(w["pose_offset"], float)
+    sim = Simulator(diagram)
+    ctx = sim.get_mutable_context()
+    pctx = plant.GetMyMutableContextFromRoot(ctx)
+    plant.SetFreeBodyPose(pctx, slider, RigidTransform(RollPitchYaw(0, 0, start[2]), [start[0], start[1], z0]))
+    p0 = path.value(0.0).ravel()
+    jx.set_translation(pctx, p0[0])
+    jy.set_translation(pctx, p0[1])
+    return sim, diagram, plant, pctx, slider, (jx, jy), path, w
+
+
+def built_world(plant, pctx, slider) -> dict[str, Any]:
+    """What a trial's plant holds, read back from it: each collision geometry's Coulomb friction
+    (static, dynamic) by name, the slider's mass (kg), centre of mass in its frame (m), moment of
+    inertia about the vertical axis through that centre (kg m^2) and pose [x, y, theta]."""
+    from pydrake.math import RollPitchYaw
+
+    inspector = plant.get_geometry_query_input_port().Eval(pctx).inspector()
+    friction = {}
+    for body in (slider, plant.GetBodyByName("tip"), plant.world_body()):
+        for gid in plant.GetCollisionGeometriesForBody(body):
+            mu = inspector.GetProximityProperties(gid).GetProperty("material", "coulomb_friction")
+            friction[inspector.GetName(gid)] = [mu.static_friction(), mu.dynamic_friction()]
+    inertia = slider.CalcSpatialInertiaInBodyFrame(pctx)
+    com = np.asarray(inertia.get_com())
+    about_com = inertia.Shift(com)  # about the centre of mass, in the body frame
+    pose = plant.EvalBodyPoseInWorld(pctx, slider)
+    return {
+        "friction": friction,
+        "mass": float(inertia.get_mass()),
+        "com": com[:2].tolist(),
+        "izz": float(about_com.CalcRotationalInertia().get_moments()[2]),
+        "pose": [*pose.translation()[:2].tolist(), float(RollPitchYaw(pose.rotation()).yaw_angle())],
+    }
+
+
 def simulate(
     scenario: Scenario,
     rows: dict[str, np.ndarray],
@@ -392,9 +440,10 @@ def simulate(
     trial's ``world`` (:meth:`Perturbation.draw`): ``open-loop`` replays the plan's pusher
     motion; ``tvlqr`` (:class:`study.control.TVLQR`) and ``mpc`` (:class:`study.mpc.MPC`)
     correct the command from the measured state at their control period. ``controller`` (from
-    :func:`make_controller`, reset here) saves building the same one for every trial."""
-    from pydrake.math import RigidTransform, RollPitchYaw
-    from pydrake.systems.analysis import Simulator
+    :func:`make_controller`, reset here) saves building the same one for every trial. The
+    outcome's ``settings`` hold the drawn ``world`` and, read back from the plant at the start,
+    ``world_built`` (:func:`built_world`)."""
+    from pydrake.math import RollPitchYaw
 
     ex = execution or Execution()
     t0 = time.perf_counter()
@@ -402,17 +451,10 @@ def simulate(
         controller = make_controller(scenario, rows, ex)
     else:
         controller.reset()
-    path = _commanded(rows, scenario)
-    w = NOMINAL | (world or {})
-    diagram, plant, slider, (jx, jy), z0 = build(scenario, path, w, offset_input=controller is not None)
-    start = np.asarray(scenario.start, float) + np.asarray(w["pose_offset"], float)
-    sim = Simulator(diagram)
+    sim, diagram, plant, pctx, slider, (jx, jy), path, w = setup(scenario, rows, world, controller is not None)
     ctx = sim.get_mutable_context()
-    pctx = plant.GetMyMutableContextFromRoot(ctx)
-    plant.SetFreeBodyPose(pctx, slider, RigidTransform(RollPitchYaw(0, 0, start[2]), [start[0], start[1], z0]))
-    p0 = path.value(0.0).ravel()
-    jx.set_translation(pctx, p0[0])
-    jy.set_translation(pctx, p0[1])
+    start = np.asarray(scenario.start, float) + np.asarray(w["pose_offset"], float)
+    readback = built_world(plant, pctx, slider)
     log, tracking, penetration = [], 0.0, 0.0
     end = path.end_time()
     if controller is not None:
@@ -467,7 +509,7 @@ def simulate(
         fallbacks=int(getattr(controller, "fallbacks", 0)),
         error=diverged,
         settings=asdict(ex)
-        | {"world": w}
+        | {"world": w, "world_built": readback}
         | {
             "time_step_s": TIME_STEP,
             "slider_height_m": SLIDER_HEIGHT,
@@ -479,6 +521,12 @@ def simulate(
         },
         trajectory=np.array(log) if log else np.zeros((0, 6)),
     )
+
+
+def draw_worlds(perturbation: Perturbation, count: int, seed: int = 0) -> list[dict[str, Any]]:
+    """The worlds of ``count`` trials, drawn in turn by a generator seeded with ``seed``."""
+    rng = np.random.default_rng(seed)
+    return [perturbation.draw(rng) for _ in range(count)]
 
 
 def trials(
@@ -494,8 +542,7 @@ def trials(
     generator seeded by ``seed`` (the same seed gives the same worlds); ``progress`` shows a bar on stderr."""
     if not (isinstance(count, int) and count >= 1):
         raise ValueError(f"trials: a count >= 1, got {count!r}")
-    rng = np.random.default_rng(seed)
-    worlds = [perturbation.draw(rng) for _ in range(count)]
+    worlds = draw_worlds(perturbation, count, seed)
     if progress and count > 1:
         from tqdm import tqdm
 
@@ -509,9 +556,12 @@ __all__ = [
     "Outcome",
     "Perturbation",
     "build",
+    "built_world",
     "closest_boundary_point",
+    "draw_worlds",
     "contact_normals",
     "make_controller",
+    "setup",
     "simulate",
     "trials",
 ]
