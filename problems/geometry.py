@@ -130,3 +130,21 @@ def rot(theta: float) -> Array:
     """Rotation matrix R(theta) taking body-frame vectors to the world frame."""
     c, s = np.cos(theta), np.sin(theta)
     return np.array([[c, -s], [s, c]])
+
+
+def wrap_angle(angle: float) -> float:
+    """The angle (rad) wrapped to [-pi, pi)."""
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+def closest_boundary_point(vertices: np.ndarray, point: np.ndarray) -> tuple[np.ndarray, float]:
+    """The point of a polygon's boundary closest to ``point`` (same frame) and its distance (m)."""
+    V = np.asarray(vertices, float)
+    best, dist = point, np.inf
+    for k in range(len(V)):
+        a, e = V[k], V[(k + 1) % len(V)] - V[k]
+        q = a + np.clip((point - a) @ e / (e @ e), 0.0, 1.0) * e
+        d = float(np.linalg.norm(point - q))
+        if d < dist:
+            best, dist = q, d
+    return best, dist

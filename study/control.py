@@ -51,13 +51,13 @@ from scipy.interpolate import CubicHermiteSpline
 from scipy.linalg import expm
 
 from problems.fields import check_field_types
+from problems.geometry import closest_boundary_point, wrap_angle
 from problems.pushing.friction import SPEED_SMOOTHING
 from problems.pushing.model import J, SliderModel, cross, rot
 from problems.scenario import Scenario
-from study.execute import PUSHER_RADIUS, closest_boundary_point, contact_normals, wrap_angle
+from study.contact import FORCE_ON, PUSHER_RADIUS, contact_normals
 from study.lqr import tvlqr_gains
 
-FORCE_ON = 1e-2  # N: a planned normal force above this puts the plan in contact on that side
 FREE, STICK = 0, 1  # modes
 STATE_COLUMNS = ("x_s", "y_s", "theta_s", "x_p", "y_p", "vx_s", "vy_s", "omega_s", "vx_p", "vy_p")
 

@@ -39,16 +39,16 @@ from typing import Any
 import numpy as np
 
 from problems.fields import check_field_types
+from problems.geometry import closest_boundary_point, wrap_angle
 from problems.scenario import Scenario
+from study.contact import PUSHER_RADIUS, contact_normals
 
 TIME_STEP = 5e-4  # s: at 1 ms the contact-rich pushes differ (docs/execution.md, "Time step")
 SLIDER_HEIGHT = 0.02  # m, the prism the polygon is extruded to
 SUPPORT_RADIUS = 1e-3  # m
-PUSHER_RADIUS = 2e-3  # m
 PUSHER_MASS = 0.05  # kg per prismatic stage
 PUSHER_GAINS = (1e5, 6e2)  # N/m, N s/m: the pusher's PD tracking of the commanded motion
 PENETRATION_TOL = 1e-3  # m
-FORCE_ON = 1e-2  # N: a planned normal force above this marks the side in contact
 SETTLE = 0.2  # s of simulation after the plan's horizon, pusher held at its last position
 LOG_STEP = 0.005  # s between logged states (contact depth and tracking are sampled there)
 CONTROLLERS = ("open-loop", "tvlqr", "mpc")
@@ -266,69 +266,6 @@ def build(scenario: Scenario, commanded=None, world: dict[str, Any] | None = Non
             builder.Connect(source.get_output_port(), desired)
     diagram = builder.Build()
     return diagram, plant, slider, (jx, jy), z0
-
-
-def wrap_angle(angle: float) -> float:
-    """The angle (rad) wrapped to [-pi, pi)."""
-    return (angle + np.pi) % (2 * np.pi) - np.pi
-
-
-def closest_boundary_point(vertices: np.ndarray, point: np.ndarray) -> tuple[np.ndarray, float]:
-    """The point of a polygon's boundary closest to ``point`` (same frame) and its distance (m)."""
-    V = np.asarray(vertices, float)
-    best, dist = point, np.inf
-    for k in range(len(V)):
-        a, e = V[k], V[(k + 1) % len(V)] - V[k]
-        q = a + np.clip((point - a) @ e / (e @ e), 0.0, 1.0) * e
-        d = float(np.linalg.norm(point - q))
-        if d < dist:
-            best, dist = q, d
-    return best, dist
-
-
-def contact_normals(scenario: Scenario, rows: dict[str, np.ndarray]) -> np.ndarray:
-    """2 x R world directions in which the sphere's centre sits from the plan's pusher point:
-    where the plan pushes, the normals of the sides weighted by their planned normal forces
-    (a corner push takes the force-weighted bisector); elsewhere the direction from the
-    boundary to the point, or, for a point on the boundary without force, the direction of
-    the nearest row in time that has one (none if no row has one)."""
-    from problems import geometry as geo
-
-    V = np.asarray(scenario.vertices, float)
-    tangents, normals, _ = geo.side_frames(V)
-    n_rows = len(rows["t"])
-
-    def forces(prefix: str) -> np.ndarray:  # rows x sides, 0 where the plan has no value
-        cols = [f"{prefix}{k}" for k in range(len(V))]
-        if not all(c in rows for c in cols):
-            return np.zeros((n_rows, len(V)))
-        return np.column_stack([np.nan_to_num(np.asarray(rows[c], float)) for c in cols])
-
-    fn, ft = forces("fn_"), forces("ft_")
-    body = np.full((n_rows, 2), np.nan)
-    for j in range(n_rows):
-        th = rows["theta_s"][j]
-        R = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
-        pb = R.T @ np.array([rows["x_p"][j] - rows["x_s"][j], rows["y_p"][j] - rows["y_s"][j]])
-        on = fn[j] > FORCE_ON
-        if on.sum() == 1:  # a side: the centre sits on its normal
-            body[j] = normals[int(np.argmax(fn[j]))]
-        elif on.sum() > 1:  # a corner: the centre sits opposite the planned force on the slider
-            body[j] = fn[j] @ normals - ft[j] @ tangents
-        else:
-            q, d = closest_boundary_point(V, pb)
-            if d > 1e-6:
-                body[j] = pb - q
-    pushed = np.flatnonzero(np.isfinite(body[:, 0]))
-    out = np.zeros((2, n_rows))
-    if not len(pushed):
-        return out
-    for j in range(n_rows):
-        b = body[j] if np.isfinite(body[j, 0]) else body[pushed[np.argmin(np.abs(rows["t"][pushed] - rows["t"][j]))]]
-        th = rows["theta_s"][j]
-        R = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
-        out[:, j] = R @ (b / np.linalg.norm(b))
-    return out
 
 
 def _commanded(rows: dict[str, np.ndarray], scenario: Scenario):

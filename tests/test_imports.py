@@ -1,9 +1,10 @@
 """The package layers: ``problems`` <- ``solvers`` <- ``study``, and no import cycle.
 
-The module-level imports of every module of the three packages are read with ``ast`` (imports
-inside functions, which run late, and ``if TYPE_CHECKING:`` blocks are left out); the graph
-they form must be acyclic, and no import may point against the layers. Each package is also
-imported alone in a fresh interpreter, to see what it really loads.
+Every import of every module of the three packages is read with ``ast``, those inside
+functions too (only ``if TYPE_CHECKING:`` blocks are left out); the graph they form must be
+acyclic, and no import may point against the layers. A lazy import of an optional dependency
+(Drake) is no edge: only the project's own modules are. Each package is also imported alone
+in a fresh interpreter, to see what it really loads.
 """
 
 from __future__ import annotations
@@ -31,23 +32,28 @@ def modules() -> dict[str, Path]:
     return out
 
 
-def _top_level(tree: ast.Module):
-    for node in tree.body:
+def _import_nodes(tree: ast.AST):
+    """Every ``import`` and ``from ... import`` below ``tree``, at any depth (in functions,
+    ``try`` blocks, classes), except inside ``if TYPE_CHECKING:``."""
+    for node in ast.iter_child_nodes(tree):
         if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            yield from (n for branch in node.orelse for n in _import_nodes(ast.Module(body=[branch], type_ignores=[])))
             continue
-        if isinstance(node, ast.Try):
-            yield from node.body
-            for h in node.handlers:
-                yield from h.body
-            continue
-        yield node
+        if isinstance(node, ast.Import | ast.ImportFrom):
+            yield node
+        yield from _import_nodes(node)
 
 
 def imports(name: str, path: Path, known: set[str]) -> set[str]:
-    """Project modules that ``name`` imports at module level."""
-    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    """Project modules that ``name`` imports anywhere (module level or inside functions)."""
+    return imports_in(ast.parse(path.read_text()), name, path.name == "__init__.py", known)
+
+
+def imports_in(tree: ast.AST, name: str, is_package: bool, known: set[str]) -> set[str]:
+    """Project modules imported anywhere in ``tree``, the source of module ``name``."""
+    package = name if is_package else name.rpartition(".")[0]
     found = set()
-    for node in _top_level(ast.parse(path.read_text())):
+    for node in _import_nodes(tree):
         targets = []
         if isinstance(node, ast.Import):
             targets = [a.name for a in node.names]
@@ -72,6 +78,20 @@ def graph() -> dict[str, set[str]]:
 
 def test_no_import_cycle():
     graphlib.TopologicalSorter(graph()).prepare()  # raises CycleError naming the cycle
+
+
+def test_a_planted_cycle_of_function_level_imports_is_found():
+    """Two modules that import each other only inside functions form a cycle for this test."""
+    known = set(modules())
+    a = ast.parse("def f():\n    from study.replay import replay\n    return replay\n")
+    b = ast.parse("import numpy\n\ndef g():\n    import study.validate as v\n    return v\n")
+    planted = graph() | {
+        "study.validate": graph()["study.validate"] | imports_in(a, "study.validate", False, known),
+        "study.replay": graph()["study.replay"] | imports_in(b, "study.replay", False, known),
+    }
+    assert "study.replay" in planted["study.validate"] and "study.validate" in planted["study.replay"]
+    with pytest.raises(graphlib.CycleError):
+        graphlib.TopologicalSorter(planted).prepare()
 
 
 def test_imports_follow_the_layers():
