@@ -493,7 +493,17 @@ def execution_section(horizons=MPC_HORIZONS) -> list[str]:
     ]
 
 
+FASTPATH = {"before": "HEAD^", "backends": ("ipopt", "fatrop", "sqp", "snopt")}  # set by --before, --backends
+
+
+def fastpath_section() -> list[str]:
+    from study.bench.fastpath import section
+
+    return section(FASTPATH["before"], tuple(FASTPATH["backends"]))
+
+
 SECTIONS = {
+    "fastpath": fastpath_section,
     "ipopt": ipopt_section,
     "fatrop": fatrop_section,
     "execution": execution_section,
@@ -531,7 +541,12 @@ def main(argv: list[str] | None = None) -> int:
         choices=sorted(SECTIONS),
         help="run one section and replace it in results/bench.md (dated in its first line)",
     )
+    parser.add_argument("--before", default="HEAD^", help="fastpath: the revision to compare with (default HEAD^)")
+    parser.add_argument(
+        "--backends", default="ipopt,fatrop,sqp,snopt", help="fastpath: comma-separated backends of the Euler cases"
+    )
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    FASTPATH.update(before=args.before, backends=tuple(args.backends.split(",")))
     from study.parallel import worker_init
 
     worker_init()  # one native thread, as in a study's workers
@@ -544,13 +559,17 @@ def main(argv: list[str] | None = None) -> int:
         fresh = "\n".join(section).splitlines()
         title = next(line for line in fresh if line.startswith("## "))
         fresh.insert(
-            fresh.index(title) + 1, f"\nMeasured alone: {_machine()} (`python -m study.bench --only {args.only}`)."
+            fresh.index(title) + 1,
+            f"\nMeasured alone: {_machine()} (`python -m study.bench --only {args.only}"
+            + (f" --before {args.before} --backends {args.backends}" if args.only == "fastpath" else "")
+            + "`).",
         )
         head, body = _sections(BENCH_FILE.read_text() if BENCH_FILE.exists() else "# Benchmarks\n")
         body[title] = fresh[fresh.index(title) :]
         lines = head + [line for sec in body.values() for line in sec]
     else:
         lines = ["# Benchmarks\n", f"{_machine()}. {note}"]
+        lines += fastpath_section()
         lines += ipopt_section(args.repeats)
         lines += fidelity_section()
         lines += slsqp_section()
