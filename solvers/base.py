@@ -2,7 +2,7 @@
 
 Every adapter module exposes ``solve(nlp, x0, p, *, lam_x0=None, lam_g0=None, options=None)``
 and returns a :class:`SolverResult`. A solver's own success flag is kept only as
-``raw_status``: whether a point is a solution is decided by the validator (``study.validate``).
+``raw_status``: whether a point is a solution is decided by the validator (``study.verdict.validate``).
 """
 
 from __future__ import annotations
@@ -105,7 +105,7 @@ class BackendInfo:
     warm_duals: bool  # accepts multipliers as a warm start
     check_options: Callable[[Mapping[str, Any]], None] = _any_options  # raises ValueError naming a bad key
     layout: str = "blocks"  # the transcription layout the backend reads (problems.pushing.transcription)
-    schedule: str = "scholtes"  # the relaxation scheme used when none is given (study.schedules)
+    schedule: str = "scholtes"  # the relaxation scheme used when none is given (study.planning.schedules)
 
 
 def failed(message: str, x0: np.ndarray, status: str = "error", raw: str | None = None) -> SolverResult:

@@ -3,7 +3,7 @@
 ``from study import solve; rec = solve("seed", solver="ipopt", schedule="scholtes")``
 
 ``solve`` and ``RunRecord`` are loaded on first use, so that importing a light module such
-as ``study.io`` or ``study.failures`` does not load every solver.
+as ``study.io`` or ``study.verdict.failures`` does not load every solver.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ __all__ = ["solve", "RunRecord"]
 
 def __getattr__(name: str) -> Any:
     if name in __all__:
-        from study import api
+        from study.planning import api
 
         return getattr(api, name)
     raise AttributeError(f"module 'study' has no attribute {name!r}")

@@ -109,7 +109,7 @@ def _cmd_execute(args: argparse.Namespace) -> int:
     import pandas as pd
 
     from problems import Scenario, ScenarioError
-    from study.execute import Execution, Perturbation, trials
+    from study.execution.simulator import Execution, Perturbation, trials
     from study.io import atomic_write, jsonable
 
     plan = args.plan
@@ -243,9 +243,9 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     from problems import ScenarioError, load_scenario
     from problems.scenario import MAX_KNOTS
     from solvers import get
-    from study.api import solve
-    from study.outputs import check_output_folder, write_outputs
-    from study.schedules import schedule_from
+    from study.campaign.outputs import check_output_folder, write_outputs
+    from study.planning.api import solve
+    from study.planning.schedules import schedule_from
 
     try:
         scenario = load_scenario(args.scenario)
@@ -263,7 +263,7 @@ def _cmd_solve(args: argparse.Namespace) -> int:
         raise UsageError(str(exc.args[0]) if exc.args else "unknown key") from None
     except (ScenarioError, ValueError) as exc:
         raise UsageError(str(exc)) from None
-    from study.parallel import worker_init
+    from study.campaign.parallel import worker_init
 
     worker_init()  # one native thread, as in a study's workers (docs/decisions.md: threads)
     rec = solve(
@@ -282,7 +282,7 @@ def _cmd_solve(args: argparse.Namespace) -> int:
 
 
 def _cmd_study(args: argparse.Namespace) -> int:
-    from study.config import StudyConfigError, load_config
+    from study.campaign.config import StudyConfigError, load_config
 
     try:
         cfg = load_config(args.config)
@@ -296,8 +296,8 @@ def _cmd_study(args: argparse.Namespace) -> int:
         if not (k.isdigit() and m.isdigit() and int(k) < int(m)):
             raise UsageError(f"--shard: give K/M with integers 0 <= K < M, such as 0/20; got {args.shard!r}")
         shard = (int(k), int(m))
-    from study.outputs import check_output_folder
-    from study.runner import DaskUnreachable, run_study
+    from study.campaign.outputs import check_output_folder
+    from study.campaign.runner import DaskUnreachable, run_study
 
     out = args.out or Path("results") / cfg.name
     try:

@@ -20,6 +20,25 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("problems", "solvers", "study")
 LAYER = {"problems": 0, "solvers": 1, "study": 2}
+# study's own layers, lowest first: a module imports only from its own layer or those before it
+STUDY_LAYERS = (
+    "study.io",
+    "study.verdict",
+    "study.planning",
+    "study.execution",
+    "study.campaign",
+    "study.report",
+    "study.bench",
+    "study.cli",
+)
+
+
+def study_layer(name: str) -> int | None:
+    """The index in STUDY_LAYERS of a study module (None: the package itself and ``__main__``)."""
+    for i, prefix in enumerate(STUDY_LAYERS):
+        if name == prefix or name.startswith(prefix + "."):
+            return i
+    return None
 
 
 def modules() -> dict[str, Path]:
@@ -83,13 +102,13 @@ def test_no_import_cycle():
 def test_a_planted_cycle_of_function_level_imports_is_found():
     """Two modules that import each other only inside functions form a cycle for this test."""
     known = set(modules())
-    a = ast.parse("def f():\n    from study.replay import replay\n    return replay\n")
-    b = ast.parse("import numpy\n\ndef g():\n    import study.validate as v\n    return v\n")
+    a = ast.parse("def f():\n    from study.verdict.replay import replay\n    return replay\n")
+    b = ast.parse("import numpy\n\ndef g():\n    import study.verdict.validate as v\n    return v\n")
     planted = graph() | {
-        "study.validate": graph()["study.validate"] | imports_in(a, "study.validate", False, known),
-        "study.replay": graph()["study.replay"] | imports_in(b, "study.replay", False, known),
+        "study.verdict.validate": graph()["study.verdict.validate"] | imports_in(a, "study.verdict.validate", False, known),
+        "study.verdict.replay": graph()["study.verdict.replay"] | imports_in(b, "study.verdict.replay", False, known),
     }
-    assert "study.replay" in planted["study.validate"] and "study.validate" in planted["study.replay"]
+    assert "study.verdict.replay" in planted["study.verdict.validate"] and "study.verdict.validate" in planted["study.verdict.replay"]
     with pytest.raises(graphlib.CycleError):
         graphlib.TopologicalSorter(planted).prepare()
 
@@ -104,14 +123,29 @@ def test_imports_follow_the_layers():
     assert not wrong
 
 
+def test_study_imports_follow_its_layers():
+    layers = list(STUDY_LAYERS)
+    assert all(study_layer(m) is not None for m in graph() if m.startswith("study.") and m != "study.__main__"), [
+        m for m in graph() if m.startswith("study.") and study_layer(m) is None
+    ]
+    wrong = [
+        f"{m} ({layers[study_layer(m)]}) imports {d} ({layers[study_layer(d)]})"
+        for m, deps in graph().items()
+        if study_layer(m) is not None
+        for d in deps
+        if study_layer(d) is not None and study_layer(d) > study_layer(m)
+    ]
+    assert not wrong
+
+
 @pytest.mark.parametrize(
     "module, must_not_load",
     [
         ("problems", ("solvers", "study")),
         ("solvers", ("study",)),
-        ("study.outputs", ("solvers", "study.api")),
+        ("study.campaign.outputs", ("solvers", "study.planning.api")),
         ("study.io", ("problems", "solvers", "casadi")),
-        ("study.failures", ("problems", "solvers", "casadi")),
+        ("study.verdict.failures", ("problems", "solvers", "casadi")),
     ],
 )
 def test_a_module_imported_alone_loads_only_its_layers(module, must_not_load):

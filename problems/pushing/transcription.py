@@ -24,7 +24,7 @@ Table friction at support point i, ``f_i = -mu_t N_i d_i`` with direction variab
   ``"sqrt"`` it is never active (``|d_i| < 1``) and is kept. With ``"huber"`` it is not
   written: it would be active whenever ``|v_i| >= delta``, and its gradient is then
   ``-(2 / s_i) (vhat_i' grad(v_i - d_i s_i) + grad(s_i - |v_i|))``: LICQ and MFCQ fail and the
-  multipliers have an unbounded ray (``tests/test_solve.py`` checks the rank). The seed's
+  multipliers have an unbounded ray (``tests/planning/test_solve.py`` checks the rank). The seed's
   ``|v_i|`` is not differentiable at 0, and the exact alternatives ``s_i^2 = |v_i|^2`` (zero
   gradient at rest) and ``s_i = d_i . v_i`` (an unrelaxed complementarity in disguise) fail
   (docs/modelling.md).
@@ -84,7 +84,7 @@ with ``f_n = f(x_n, u_n, F_n)``. A midpoint control of its own is what lets stic
 on a turning slider be consistent: with the seed's first-order hold ``u_c = (u_n + u_{n+1})/2``
 sticking at both knots and the midpoint leaves one condition per interval on the slider's
 contact-point acceleration that no contact force can meet
-(``tests/test_collocation_contact.py`` solves such a push only with ``u_c`` free).
+(``tests/problems/test_collocation_contact.py`` solves such a push only with ``u_c`` free).
 (The seed's printed cubic coefficient ``b`` is inconsistent with these midpoint formulas,
 which follow from the Hermite conditions; we use the midpoint formulas.)
 
@@ -197,7 +197,7 @@ def build(
     ``mesh`` (collocation only) gives the N interval lengths h_n (s, summing to the horizon);
     default: N equal intervals. ``euler_contact`` (Euler only): where step n's force acts and
     meets its contact rows, ``"end"`` (x_{n+1}, default) or ``"start"`` (x_n, the seed's; the
-    start point :func:`study.api.solve` builds for collocation). ``substitute_next_state``
+    start point :func:`study.planning.api.solve` builds for collocation). ``substitute_next_state``
     (Euler only): write step n's friction and contact rows at ``F(x_n, u_n)``, the right-hand
     side of its dynamics, instead of at the variable x_{n+1} (the same feasible set; the stage
     form x_{n+1} = F(x_n, u_n) with path rows in (x_n, u_n) only). ``layout`` orders the same

@@ -25,7 +25,7 @@ FULL_RUN_LIMIT = 300.0  # s, cap of the full SLSQP run
 
 
 def bench_case(transcription: str, friction: str, knots: int | None, repeats: int) -> dict:
-    from study.api import solve
+    from study.planning.api import solve
 
     walls, solves, builds, iters, ok = [], [], [], [], []
     for _ in range(repeats):
@@ -67,8 +67,8 @@ def fidelity_section(repeats: int = FIDELITY_REPEATS) -> list[str]:
     (one run each) until its replay is within the fidelity limits; then that Euler N and
     collocation from N = 10 (Euler start, mesh refinement) ``repeats`` times each, in turn,
     so that both see the same machine. The ratio is of the median wall times."""
-    from study.api import solve
-    from study.validate import FIDELITY_POS, FIDELITY_THETA
+    from study.planning.api import solve
+    from study.verdict.validate import FIDELITY_POS, FIDELITY_THETA
 
     def one(transcription: str, knots: int):
         return solve("seed", solver="ipopt", transcription=transcription, friction="seed", knots=knots, time_limit=300)
@@ -141,8 +141,8 @@ def _fmt(v) -> str:
 
 def slsqp_section(scaling_knots=SCALING_KNOTS) -> list[str]:
     """SLSQP exact vs finite differences, SLSQP vs Ipopt, scaling in N (fresh process per case)."""
-    from study.api import solve
     from study.bench.slsqp import run_case
+    from study.planning.api import solve
 
     lines = ["", "## SLSQP", ""]
     modes = [run_case("slsqp", 10, "exact", 10), run_case("slsqp", 10, "finite-difference", 10)]
@@ -374,7 +374,7 @@ FATROP_LIMIT = 900.0  # CPU s per run
 def fatrop_section(knots=FATROP_KNOTS) -> list[str]:
     """FATROP against Ipopt on the seed task (Euler, seed friction, penalty schedule: FATROP's
     default), N = 10, 40, 160, one run each, in turn so that both see the same machine."""
-    from study.api import solve
+    from study.planning.api import solve
 
     rows = []
     for n in knots:
@@ -419,9 +419,9 @@ MPC_HORIZONS = (5, 10, 20, 40)  # knots of the control period
 
 
 def _plan_rows(scenario: str, transcription: str, friction: str):
-    """A plan solved by Ipopt and its ``trajectory.csv`` columns (:func:`study.outputs.trajectory_frame`)."""
-    from study.api import solve
-    from study.outputs import trajectory_frame
+    """A plan solved by Ipopt and its ``trajectory.csv`` columns (:func:`study.campaign.outputs.trajectory_frame`)."""
+    from study.campaign.outputs import trajectory_frame
+    from study.planning.api import solve
 
     rec = solve(scenario, solver="ipopt", transcription=transcription, friction=friction, time_limit=600)
     frame = trajectory_frame(rec).drop(columns="point")
@@ -433,8 +433,8 @@ def execution_section(horizons=MPC_HORIZONS) -> list[str]:
     MPC's QP solve time and its whole step (building the QP, solving, the move) per horizon."""
     import time
 
-    from study.control import Tracking
-    from study.execute import Execution, make_controller, simulate
+    from study.execution.control import Tracking
+    from study.execution.simulator import Execution, make_controller, simulate
 
     period = Tracking().period  # s, the control period of both feedback controllers
 
@@ -480,7 +480,7 @@ def execution_section(horizons=MPC_HORIZONS) -> list[str]:
     mpc10 = next(r for r in out if r["controller"] == "mpc H=10")
     return [
         "\n## Execution: the cost of a control step\n",
-        f"The {'/'.join(EXECUTION_PLAN)} plan by Ipopt in Drake's nominal world (`study.execute.simulate`), one run "
+        f"The {'/'.join(EXECUTION_PLAN)} plan by Ipopt in Drake's nominal world (`study.execution.simulator.simulate`), one run "
         "per controller in turn. `build_s`: the controller's linearisation and gains; `step`: one control step "
         f"({1e3 * period:g} ms of simulated time), for MPC building its QP, solving it and taking the move; `qp`: Clarabel's solve "
         "alone. Success rates against perturbations are in the study's report (`results/default/REPORT.md`).\n",
@@ -547,7 +547,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
     FASTPATH.update(before=args.before, backends=tuple(args.backends.split(",")))
-    from study.parallel import worker_init
+    from study.campaign.parallel import worker_init
 
     worker_init()  # one native thread, as in a study's workers
     note = (

@@ -9,7 +9,7 @@ limited in CPU time like a study's run. Cases:
   at its own N (Euler, seed friction, the backend's default schedule);
 * ``warm``: the seed task (Ipopt, Euler, N = 10) solved twice in one process: the second
   ``study.solve`` call's wall time, and the solve alone on the built problem
-  (:func:`study.schedules.run`, compiled functions cached);
+  (:func:`study.planning.schedules.run`, compiled functions cached);
 * ``faithful``: the faithful plan (collocation with its Euler start and refinement, Ipopt) of
   the seed task with both friction models and of every shipped scenario with seed friction.
 
@@ -55,11 +55,11 @@ def cases(backends: tuple[str, ...] = BACKENDS) -> list[str]:
 
 def run_case(case: str) -> dict:
     """One case in this process (its row)."""
-    from study.api import solve
+    from study.planning.api import solve
 
     kind, *args = case.split(":")
     if kind == "warm":
-        from study.schedules import run
+        from study.planning.schedules import run
 
         repeats = int(args[0])
         whole, alone, iters, ok = [], [], [], []
@@ -109,7 +109,7 @@ def _child(tree: Path, case: str, limit: float) -> dict:
         f"spec = importlib.util.spec_from_file_location('fastpath_case', {str(Path(__file__).resolve())!r})\n"
         "mod = importlib.util.module_from_spec(spec)\n"
         "spec.loader.exec_module(mod)\n"
-        "from study.parallel import worker_init\n"
+        "from study.campaign.parallel import worker_init\n"
         "worker_init()\n"
         f"print('ROW ' + json.dumps(mod.run_case({case!r})))\n"
     )

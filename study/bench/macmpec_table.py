@@ -1,7 +1,7 @@
 """The MacMPEC validation table: every relaxation scheme x backend on the 21-problem subset.
 
 Each cell is one :func:`study.solve` run (the scheme's default schedule, see
-``study.schedules.Schedule``) classified by :func:`problems.macmpec.classify` from the
+``study.planning.schedules.Schedule``) classified by :func:`problems.macmpec.classify` from the
 returned point: ``solved`` (valid to 1e-6 and at the best known value), ``feasible``
 (valid, other value) or ``failed``. Writes ``macmpec.md`` and ``macmpec.csv`` under OUT
 (``make macmpec``). Runs go through a process pool; a run that raises or exceeds the
@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from study.parallel import pool
+from study.campaign.parallel import pool
 from study.report.tables import markdown
 
 RUN_TIME_LIMIT = 60.0  # s per (problem, backend, scheme)
@@ -28,8 +28,8 @@ CLASSES = ("solved", "feasible", "failed")
 
 def _one(task: dict) -> dict:
     from problems.macmpec import PROBLEMS, classify
-    from study.api import solve
-    from study.schedules import schedule_from
+    from study.planning.api import solve
+    from study.planning.schedules import schedule_from
 
     row = dict(task)
     try:
@@ -66,8 +66,8 @@ def tasks(
 ) -> list[dict]:
     """The grid: backend x scheme x sigma0 x problem (``exact`` has no sigma: one column)."""
     from problems.macmpec import PROBLEMS
+    from problems.relaxation import SCHEMES
     from solvers import available
-    from study.relaxation import SCHEMES
 
     backends = backends or [b for b in DEFAULT_BACKENDS if b in available()]
     out = []
@@ -126,7 +126,7 @@ def write(df: pd.DataFrame, out: Path) -> Path:
         "the returned point satisfies every constraint and complementarity to 1e-6 and its objective "
         "is within 1e-4 max(1, |f*|) of the best known value, **feasible** (f) when it is valid but at "
         "another value, **failed** (x) otherwise: decided from the point, not from the solver's flag. "
-        "Each scheme runs its default schedule (`study/schedules.py`: kappa = 0.1, sigma_min = 1e-12, "
+        "Each scheme runs its default schedule (`study/planning/schedules.py`: kappa = 0.1, sigma_min = 1e-12, "
         "recovery and polish on) from three initial sigma0 (`s0`); `exact` is one unrelaxed solve, no polish.",
         "",
         "## Totals",

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from study.parallel import pool
+from study.campaign.parallel import pool
 from study.report.tables import markdown
 
 RUN_TIME_LIMIT = 60.0  # s per run
@@ -23,7 +23,7 @@ DEFAULT_BACKENDS = ("ipopt", "slsqp")  # backends compared by default (others wi
 
 
 def _one(task: dict) -> dict:
-    from study.api import solve
+    from study.planning.api import solve
 
     row = dict(task)
     try:
@@ -56,8 +56,8 @@ def _one(task: dict) -> dict:
 
 
 def tasks(backends: list[str] | None = None, scenario: str = "seed") -> list[dict]:
+    from problems.relaxation import SCHEMES
     from solvers import available
-    from study.relaxation import SCHEMES
 
     backends = backends or [b for b in DEFAULT_BACKENDS if b in available()]
     return [

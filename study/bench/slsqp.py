@@ -57,8 +57,8 @@ class _RssSampler:
 
 def _case(solver: str, knots: int, derivatives: str, max_iter: int) -> dict:
     from problems import build_pushing, load_scenario
+    from problems.relaxation import relax
     from solvers import get
-    from study.relaxation import relax
 
     t0 = time.perf_counter()
     mpcc = build_pushing(load_scenario("seed"), knots=knots)

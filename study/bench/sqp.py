@@ -45,7 +45,7 @@ def perturbed_starts(
     measures how much a single success depends on the exact floating-point path.
     """
     from problems import build_pushing, load_scenario
-    from study.api import solve
+    from study.planning.api import solve
 
     base = build_pushing(load_scenario(scenario)).x0
     rows = []
@@ -74,7 +74,7 @@ def perturbed_starts(
 def head_to_head(solvers=("sqp", "casadi-sqp"), cap: float = RUN_CAP, push_cap: float = PUSH_CAP) -> list[dict]:
     from problems import shipped_names
     from problems.macmpec import PROBLEMS, classify
-    from study.api import solve
+    from study.planning.api import solve
 
     rows = []
     for name, make in PROBLEMS.items():
@@ -112,8 +112,8 @@ def head_to_head(solvers=("sqp", "casadi-sqp"), cap: float = RUN_CAP, push_cap: 
 
 def _iteration_case(knots: int, iters: int, variant: str = "default") -> dict:
     from problems import build_pushing, load_scenario
+    from problems.relaxation import relax
     from solvers.sqp.method import sqp
-    from study.relaxation import relax
 
     t0 = time.perf_counter()
     mpcc = build_pushing(load_scenario("seed"), knots=knots)

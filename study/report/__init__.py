@@ -19,10 +19,10 @@ import pandas as pd
 
 from study.io import atomic_write
 from study.report import figures, tables
-from study.validate import THRESHOLDS
+from study.verdict.validate import THRESHOLDS
 
 METRICS = """\
-- **success** (the validator, `study/validate.py`, from the returned point alone): constraint
+- **success** (the validator, `study/verdict/validate.py`, from the returned point alone): constraint
   violation and complementarity residual max_i min(|G_i|, |H_i|) <= {constraint_violation:g},
   pusher penetration <= {penetration:g} m, force x distance to its side <= {force_gap:g},
   friction-cone and no-slip violations <= {cone:g}, and the final pose inside the goal box.
@@ -59,7 +59,7 @@ def _keys(out: Path) -> list[str] | None:
 
 
 def load_records(out: Path) -> list[dict[str, Any]]:
-    from study.runner import Store
+    from study.campaign.runner import Store
 
     return Store(out).records(_keys(out))
 
@@ -119,7 +119,7 @@ def _execution(out: Path, study: dict[str, Any], records: list[dict[str, Any]]) 
     the success-rate figure, the seed plan executed open loop, and the report's section."""
     from types import SimpleNamespace
 
-    from study.execution_grid import load_executions
+    from study.campaign.execution_grid import load_executions
 
     keys = study.get("execution_keys")
     if not keys:
@@ -137,7 +137,7 @@ def _execution(out: Path, study: dict[str, Any], records: list[dict[str, Any]]) 
     if grid:
         lines += [
             f"Every valid plan of {', '.join(grid['scenarios'])} (one per backend x transcription x friction) run in "
-            f"Drake (`study.execute`) with {', '.join(grid['controllers'])}. Size s: start-pose offsets drawn within "
+            f"Drake (`study.execution.simulator`) with {', '.join(grid['controllers'])}. Size s: start-pose offsets drawn within "
             f"±({1e3 * grid['start'][0]:g} mm, {1e3 * grid['start'][1]:g} mm, {np.degrees(grid['start'][2]):.0f}°)·s "
             f"and both friction coefficients scaled within 1 ± {grid['friction']:g}·s; {grid['trials']} seeded trials "
             "per size (one at s = 0), the same worlds for every controller. Success: within 5 mm and 3° of the "
@@ -294,7 +294,7 @@ def write_report(out: Path, with_animation: bool = True) -> Path:
         tables.markdown(by_solver),
         "## Failures by cause",
         "",
-        "Runs that did not validate, by backend and cause (`study/failures.py`: the outcome of the "
+        "Runs that did not validate, by backend and cause (`study/verdict/failures.py`: the outcome of the "
         "last solve each run tried).",
         "",
         tables.markdown(fails) if not fails.empty else "No failed run.\n",

@@ -23,7 +23,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from study.report.plots import draw_plan  # noqa: E402
+from study.campaign.plots import draw_plan  # noqa: E402
 
 
 def _png(fig) -> bytes:
@@ -36,7 +36,7 @@ def _png(fig) -> bytes:
 def _mpcc_of(rec: dict[str, Any]):
     """The MPCC a record's ``x`` belongs to, in the layout its backend read (FATROP: stages)."""
     from problems import Scenario, build_pushing
-    from study.api import stage_form
+    from study.planning.api import stage_form
 
     c = rec["config"]
     form = stage_form(c["solver"]) if c["transcription"] == "euler" else {}
@@ -185,7 +185,7 @@ def single_shooting_jacobian(scenario, knots: int | None = None):
 
 def sparsity(scenario, knots: int = 10) -> bytes:
     from problems import build_pushing
-    from study.relaxation import relax
+    from problems.relaxation import relax
 
     mpcc = build_pushing(scenario, transcription="euler", knots=knots)
     nlp = relax(mpcc, "scholtes")
@@ -210,7 +210,7 @@ def animation(rec: dict[str, Any], frames_per_knot: int = 4) -> bytes | None:
     from matplotlib.animation import FuncAnimation, PillowWriter
 
     from problems import geometry as geo
-    from study.validate import push_forces_body, pushing_trajectory
+    from study.verdict.validate import push_forces_body, pushing_trajectory
 
     if not rec.get("x"):
         return None
@@ -274,7 +274,7 @@ def drift(df: pd.DataFrame, title: str) -> bytes | None:
         ax.loglog(g.knots, 1e3 * g.drift_pos.astype(float), "o-", label=f"{tr}, {fr} friction")
         bad = g[~g.success]
         ax.loglog(bad.knots, 1e3 * bad.drift_pos.astype(float), "x", color="k", ms=9)
-    from study.validate import THRESHOLDS
+    from study.verdict.validate import THRESHOLDS
 
     ax.axhline(1e3 * THRESHOLDS["drift_pos"], color="k", ls=":", lw=0.8, label="faithful threshold")
     ax.set_xlabel("knots N")
@@ -287,7 +287,7 @@ def drift(df: pd.DataFrame, title: str) -> bytes | None:
 
 def execution(frame: pd.DataFrame, outcomes: list, controller: str) -> bytes:
     """The planned slider path and angle (``trajectory.csv`` rows) against each executed
-    trial's (:class:`study.execute.Outcome`), overlaid; green trials succeeded."""
+    trial's (:class:`study.execution.simulator.Outcome`), overlaid; green trials succeeded."""
     fig, (ax_xy, ax_th) = plt.subplots(1, 2, figsize=(10, 4.2))
     ax_xy.plot(1e3 * frame["x_s"], 1e3 * frame["y_s"], "k-", lw=2, label="plan")
     ax_th.plot(frame["t"], np.degrees(frame["theta_s"]), "k-", lw=2, label="plan")

@@ -4,7 +4,7 @@
 objective, iterations, function evaluations, build/solve/wall time, residuals, penetration,
 goal error, plan fidelity). ``stages``: one row per relaxation stage. ``iterations``: one
 row per solver iteration (whatever trace the backend reports). ``failures``: backend x
-failure category (:mod:`study.failures`).
+failure category (:mod:`study.verdict.failures`).
 
 Summary statistics: success rate, and the shifted geometric mean of wall time
 ``sgm(t) = exp(mean(log(t + s))) - s`` (shift ``s`` = :data:`SGM_SHIFT` s), where a failed
@@ -78,7 +78,7 @@ def runs_table(records: list[dict[str, Any]]) -> pd.DataFrame:
 
 
 def failure_table(df: pd.DataFrame) -> pd.DataFrame:
-    """Backend x failure category: how many runs failed for each cause (``study.failures``)."""
+    """Backend x failure category: how many runs failed for each cause (``study.verdict.failures``)."""
     bad = df[(~df.success) & (df.category != "")]
     if bad.empty:
         return pd.DataFrame()

@@ -1,0 +1,504 @@
+"""Execute a plan in an independent physics engine: Drake's MultibodyPlant, open loop.
+
+Nothing of our own model enters the simulator. It gets the scenario's geometry, mass,
+inertia and friction coefficients, and the pusher's commanded motion:
+
+* **Slider**: a free rigid body, the polygon extruded to a prism of height
+  ``SLIDER_HEIGHT`` (m) as a convex collision shape, resting on spheres of radius
+  ``SUPPORT_RADIUS`` at the scenario's support points, on a table (a box) with the
+  table's Coulomb friction (static = dynamic = ``mu_table``). The normal loads of more than
+  three supports are statically indeterminate; the simulator's point-contact compliance
+  decides them, not the scenario's ``support_loads``.
+* **Pusher**: a sphere of radius ``PUSHER_RADIUS`` at the prism's mid-height on two
+  prismatic joints (x, y) in the table plane, each actuated by a stiff PD controller
+  (``PUSHER_GAINS``, implicit in the discrete solver) that follows the commanded position
+  and velocity; pusher-slider friction ``mu_pusher``.
+* **Solver**: the discrete solver with time step ``TIME_STEP`` (s), point contact, Drake's
+  default ``lagged`` approximation (Hunt-Crossley contact, solved by SAP). The ``sap``
+  approximation's linear contact lets the stiffly driven sphere bounce off the slider
+  (docs/execution.md, "Contact").
+
+Controller ``open-loop``: the commanded pusher motion is the plan's, a cubic Hermite
+through the pusher positions and velocities of the plan's rows (knots, and midpoints
+with collocation), with the sphere's centre a radius out from the plan's pusher point (the
+plan's point is where the sphere touches the slider). Controller ``tvlqr``
+(:mod:`study.execution.control`): the same curve plus the time-varying LQR correction computed from
+the measured state at its control period. Controller ``mpc``
+(:mod:`study.execution.mpc`): the same, the correction a receding-horizon QP's first move. Success:
+the slider's final pose is within ``tol_pos`` (m) and ``tol_theta`` (rad) of the plan's
+final pose, and the pusher never penetrates the slider deeper than ``PENETRATION_TOL``.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from problems.fields import check_field_types
+from problems.geometry import closest_boundary_point, wrap_angle
+from problems.scenario import Scenario
+from study.execution.contact import PUSHER_RADIUS, contact_normals
+
+TIME_STEP = 5e-4  # s: at 1 ms the contact-rich pushes differ (docs/execution.md, "Time step")
+SLIDER_HEIGHT = 0.02  # m, the prism the polygon is extruded to
+SUPPORT_RADIUS = 1e-3  # m
+PUSHER_MASS = 0.05  # kg per prismatic stage
+PUSHER_GAINS = (1e5, 6e2)  # N/m, N s/m: the pusher's PD tracking of the commanded motion
+PENETRATION_TOL = 1e-3  # m
+SETTLE = 0.2  # s of simulation after the plan's horizon, pusher held at its last position
+LOG_STEP = 0.005  # s between logged states (contact depth and tracking are sampled there)
+CONTROLLERS = ("open-loop", "tvlqr", "mpc")
+
+
+@dataclass(frozen=True)
+class Execution:
+    """Execution tolerances (default 5 mm and 3 degrees), the controller and, for ``mpc``,
+    its horizon in knots (:class:`study.execution.mpc.MPCSettings`)."""
+
+    controller: str = "open-loop"
+    tol_pos: float = 5e-3  # m
+    tol_theta: float = float(np.radians(3.0))  # rad
+    horizon: int = 10
+
+    def __post_init__(self) -> None:
+        check_field_types(self, "execution")
+        if self.controller not in CONTROLLERS:
+            raise ValueError(f"execution.controller: {self.controller!r} is not one of {', '.join(CONTROLLERS)}")
+        for name in ("tol_pos", "tol_theta"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"execution.{name}: must be > 0, got {getattr(self, name)!r}")
+        if self.horizon < 1:
+            raise ValueError(f"execution.horizon: a number of knots >= 1, got {self.horizon!r}")
+
+
+@dataclass
+class Outcome:
+    """What the simulator did with a plan."""
+
+    success: bool
+    final_pose: list[float]  # x (m), y (m), theta (rad) of the slider
+    planned_pose: list[float]
+    error_pos: float  # m, final position against the plan's
+    error_theta: float  # rad
+    max_penetration: float  # m, deepest pusher-slider overlap
+    max_tracking_error: float  # m, pusher against its commanded position
+    wall_time: float  # s
+    controller: str = "open-loop"
+    effort: float = 0.0  # m^2/s^3: integral of |u - u_plan|^2 dt, what feedback added (0 open loop)
+    solve_times: list[float] = field(default_factory=list)  # s per control step (mpc)
+    fallbacks: int = 0  # mpc steps whose QP failed and that applied the previous solution
+    error: str = ""  # why the simulation stopped early (a diverged state), else empty
+    settings: dict[str, Any] = field(default_factory=dict)
+    trajectory: np.ndarray | None = field(default=None, repr=False)  # rows t, x, y, theta, x_p, y_p
+
+
+def _prism(vertices: np.ndarray, height: float) -> np.ndarray:
+    """3 x 2V corner points of the polygon extruded from z = -height/2 to +height/2."""
+    v = np.asarray(vertices, float)
+    lo = np.c_[v, np.full(len(v), -height / 2)]
+    hi = np.c_[v, np.full(len(v), height / 2)]
+    return np.vstack([lo, hi]).T
+
+
+def _finite_tuple(value: Any, n: int, field_name: str, what: str) -> tuple[float, ...]:
+    try:
+        out = tuple(float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"perturbation.{field_name}: {what}, got {value!r}") from None
+    if len(out) != n or not all(np.isfinite(out)):
+        raise ValueError(f"perturbation.{field_name}: {what}, got {value!r}")
+    return out
+
+
+@dataclass(frozen=True)
+class Perturbation:
+    """How the world differs from the model in one trial, drawn uniformly per trial (seeded):
+
+    * ``start`` (m, m, rad): the slider's start pose offset within +-(dx, dy, dtheta);
+    * ``friction`` (lo, hi): a scale on the table's and on the pusher's friction coefficient
+      (drawn independently);
+    * ``mass`` (lo, hi): a scale on mass and inertia (same shape, denser);
+    * ``com`` (m): the centre of mass moved by up to this distance in the body frame, which
+      shifts the support loads.
+
+    ``pushstudy execute --perturb KEY=VALUE`` sets them: ``start=DX,DY,DTHETA``,
+    ``friction=LO,HI``, ``mass=LO,HI``, ``com=M``."""
+
+    start: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    friction: tuple[float, float] = (1.0, 1.0)
+    mass: tuple[float, float] = (1.0, 1.0)
+    com: float = 0.0
+
+    def __post_init__(self) -> None:
+        start = _finite_tuple(self.start, 3, "start", "three offsets >= 0 (m, m, rad)")
+        if min(start) < 0:
+            raise ValueError(f"perturbation.start: three offsets >= 0 (m, m, rad), got {self.start!r}")
+        object.__setattr__(self, "start", start)
+        for name in ("friction", "mass"):
+            what = "two scales 0 < LO <= HI"
+            lo, hi = _finite_tuple(getattr(self, name), 2, name, what)
+            if not 0 < lo <= hi:
+                raise ValueError(f"perturbation.{name}: {what}, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, (lo, hi))
+        if not (isinstance(self.com, int | float) and np.isfinite(self.com) and 0 <= self.com < 1):
+            raise ValueError(f"perturbation.com: a distance in [0, 1) m, got {self.com!r}")
+
+    def draw(self, rng: np.random.Generator) -> dict[str, Any]:
+        """One trial's world: pose offset, scale factors and centre-of-mass offset."""
+        angle = rng.uniform(0, 2 * np.pi)
+        return {
+            "pose_offset": [float(rng.uniform(-a, a)) if a else 0.0 for a in self.start],
+            "mu_table_scale": float(rng.uniform(*self.friction)),
+            "mu_pusher_scale": float(rng.uniform(*self.friction)),
+            "mass_scale": float(rng.uniform(*self.mass)),
+            "com_offset": [float(v) for v in rng.uniform(0, self.com) * np.array([np.cos(angle), np.sin(angle)])],
+        }
+
+    @classmethod
+    def from_pairs(cls, pairs: list[str]) -> Perturbation:
+        """From ``KEY=VALUE`` strings (the command line's ``--perturb``); a key given twice keeps the last."""
+        keys = {"start": 3, "friction": 2, "mass": 2, "com": 1}
+        values: dict[str, Any] = {}
+        for pair in pairs:
+            key, sep, text = pair.partition("=")
+            key = key.strip()
+            if not sep or key not in keys:
+                raise ValueError(
+                    f"perturbation: {pair!r} is not KEY=VALUE with KEY one of {', '.join(keys)} "
+                    "(start=DX,DY,DTHETA, friction=LO,HI, mass=LO,HI, com=M)"
+                )
+            try:
+                numbers = [float(v) for v in text.split(",")]
+            except ValueError:
+                raise ValueError(f"perturbation.{key}: {text!r} is not {keys[key]} comma-separated numbers") from None
+            if len(numbers) != keys[key]:
+                raise ValueError(f"perturbation.{key}: {keys[key]} comma-separated numbers, got {text!r}")
+            values[key] = numbers[0] if key == "com" else tuple(numbers)
+        return cls(**values)
+
+
+NOMINAL = {
+    "pose_offset": [0.0, 0.0, 0.0],
+    "mu_table_scale": 1.0,
+    "mu_pusher_scale": 1.0,
+    "mass_scale": 1.0,
+    "com_offset": [0.0, 0.0],
+}
+
+
+def build(scenario: Scenario, commanded=None, world: dict[str, Any] | None = None, offset_input: bool = False):
+    """The Drake diagram: plant, scene graph and the pusher's commanded motion ``commanded``
+    (a Drake trajectory of the pusher position, m; its derivative is the commanded
+    velocity), or, when None, an exported desired-state input [x, y, vx, vy]. With
+    ``offset_input`` the desired state is ``commanded`` plus an exported input
+    ``pusher_offset`` [dx, dy, dvx, dvy] (a feedback controller's correction). ``world``
+    holds a trial's scale factors and centre-of-mass offset (:meth:`Perturbation.draw`).
+    Returns (diagram, plant, slider body, pusher joints, z of the slider's centre)."""
+    from pydrake.geometry import Box, Convex, Sphere
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.plant import (
+        AddMultibodyPlant,
+        CoulombFriction,
+        MultibodyPlantConfig,
+    )
+    from pydrake.multibody.tree import PdControllerGains, PrismaticJoint, SpatialInertia, UnitInertia
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import Adder, TrajectorySource
+
+    builder = DiagramBuilder()
+    plant, scene = AddMultibodyPlant(
+        MultibodyPlantConfig(time_step=TIME_STEP, discrete_contact_approximation="lagged", contact_model="point"),
+        builder,
+    )
+    w = NOMINAL | (world or {})
+    mu_t, mu_p = scenario.mu_table * w["mu_table_scale"], scenario.mu_pusher * w["mu_pusher_scale"]
+    m, izz = scenario.mass * w["mass_scale"], scenario.inertia * w["mass_scale"]  # same shape, denser
+    ixx = m * SLIDER_HEIGHT**2 / 12 + izz / 2  # a thin prism: only izz enters the planar motion
+    com = np.r_[w["com_offset"], 0.0]
+    # unit inertia about the body origin: about the centre of mass, shifted by the offset (parallel axes)
+    unit = UnitInertia(ixx / m, ixx / m, izz / m).ShiftFromCenterOfMass(-com)
+    slider = plant.AddRigidBody("slider", SpatialInertia(m, com, unit))
+    z0 = SLIDER_HEIGHT / 2 + SUPPORT_RADIUS
+    table = CoulombFriction(mu_t, mu_t)
+    for i, r in enumerate(np.asarray(scenario.support_points, float)):
+        plant.RegisterCollisionGeometry(
+            slider, RigidTransform([r[0], r[1], -SLIDER_HEIGHT / 2]), Sphere(SUPPORT_RADIUS), f"support_{i}", table
+        )
+    plant.RegisterCollisionGeometry(
+        slider,
+        RigidTransform(),
+        Convex(_prism(scenario.vertices, SLIDER_HEIGHT), "slider"),
+        "body",
+        CoulombFriction(mu_p, mu_p),
+    )
+    # the table: a thick box whose top face is z = 0
+    plant.RegisterCollisionGeometry(
+        plant.world_body(), RigidTransform([0.0, 0.0, -0.5]), Box(20.0, 20.0, 1.0), "table", table
+    )
+    pusher_model = plant.AddModelInstance("pusher")
+    small = SpatialInertia.SolidSphereWithMass(PUSHER_MASS, PUSHER_RADIUS)
+    carriage = plant.AddRigidBody("carriage", pusher_model, small)
+    tip = plant.AddRigidBody("tip", pusher_model, small)
+    jx = plant.AddJoint(PrismaticJoint("px", plant.world_frame(), carriage.body_frame(), [1.0, 0.0, 0.0], damping=0.0))
+    jy = plant.AddJoint(PrismaticJoint("py", carriage.body_frame(), tip.body_frame(), [0.0, 1.0, 0.0], damping=0.0))
+    plant.RegisterCollisionGeometry(
+        tip, RigidTransform([0.0, 0.0, z0]), Sphere(PUSHER_RADIUS), "pusher", CoulombFriction(mu_p, mu_p)
+    )
+    for j in (jx, jy):
+        act = plant.AddJointActuator(f"{j.name()}_motor", j)
+        act.set_controller_gains(PdControllerGains(p=PUSHER_GAINS[0], d=PUSHER_GAINS[1]))
+    plant.Finalize()
+    desired = plant.get_desired_state_input_port(pusher_model)
+    if commanded is None:
+        builder.ExportInput(desired, "pusher_desired_state")
+    else:
+        source = builder.AddSystem(TrajectorySource(commanded, output_derivative_order=1))
+        if offset_input:
+            adder = builder.AddSystem(Adder(2, 4))
+            builder.Connect(source.get_output_port(), adder.get_input_port(0))
+            builder.ExportInput(adder.get_input_port(1), "pusher_offset")
+            builder.Connect(adder.get_output_port(), desired)
+        else:
+            builder.Connect(source.get_output_port(), desired)
+    diagram = builder.Build()
+    return diagram, plant, slider, (jx, jy), z0
+
+
+def _commanded(rows: dict[str, np.ndarray], scenario: Scenario):
+    """Cubic Hermite through the plan's pusher positions and velocities, then held at the last
+    position for ``SETTLE`` s. The plan's pusher point becomes the sphere's surface point: the
+    centre sits a radius out along :func:`contact_normals`."""
+    from pydrake.trajectories import PiecewisePolynomial
+
+    t = np.asarray(rows["t"], float)
+    p = np.vstack([rows["x_p"], rows["y_p"]])
+    v = np.vstack([rows["vx_p"], rows["vy_p"]])
+    p = p + PUSHER_RADIUS * contact_normals(scenario, rows)
+    t = np.r_[t, t[-1] + SETTLE]
+    p = np.c_[p, p[:, -1]]
+    v = np.c_[v, np.zeros(2)]
+    return PiecewisePolynomial.CubicHermite(t, p, v)
+
+
+def _measure(plant, pctx, slider, joints) -> np.ndarray:
+    """The state a controller sees: [x, y, theta, x_p, y_p, vx, vy, omega, vx_p, vy_p], the
+    pusher's entries those of the sphere's centre."""
+    from pydrake.math import RollPitchYaw
+
+    pose = plant.EvalBodyPoseInWorld(pctx, slider)
+    vel = plant.EvalBodySpatialVelocityInWorld(pctx, slider)
+    jx, jy = joints
+    return np.r_[
+        pose.translation()[:2],
+        RollPitchYaw(pose.rotation()).yaw_angle(),
+        jx.get_translation(pctx),
+        jy.get_translation(pctx),
+        vel.translational()[:2],
+        vel.rotational()[2],
+        jx.get_translation_rate(pctx),
+        jy.get_translation_rate(pctx),
+    ]
+
+
+def make_controller(scenario: Scenario, rows: dict[str, np.ndarray], execution: Execution):
+    """The feedback controller of ``execution`` about the plan ``rows`` (None for open loop).
+    It knows the scenario's nominal model only, never a trial's perturbed world."""
+    if execution.controller == "tvlqr":
+        from study.execution.control import TVLQR
+
+        return TVLQR(scenario, rows)
+    if execution.controller == "mpc":
+        from study.execution.mpc import MPC, MPCSettings
+
+        return MPC(scenario, rows, MPCSettings(horizon=execution.horizon))
+    return None
+
+
+def setup(scenario: Scenario, rows: dict[str, np.ndarray], world: dict[str, Any] | None = None, feedback: bool = False):
+    """A trial's simulator at t = 0, nothing simulated: the diagram of :func:`build` in
+    ``world`` (:meth:`Perturbation.draw`; None: nominal) with the pusher's commanded motion
+    (``feedback``: plus the exported ``pusher_offset`` input), the slider at the scenario's start
+    plus the world's pose offset and the pusher at the command's start. Returns (simulator,
+    diagram, plant, plant context, slider, joints, commanded path, world)."""
+    from pydrake.math import RigidTransform, RollPitchYaw
+    from pydrake.systems.analysis import Simulator
+
+    path = _commanded(rows, scenario)
+    w = NOMINAL | (world or {})
+    diagram, plant, slider, (jx, jy), z0 = build(scenario, path, w, offset_input=feedback)
+    start = np.asarray(scenario.start, float) + np.asarray(w["pose_offset"], float)
+    sim = Simulator(diagram)
+    ctx = sim.get_mutable_context()
+    pctx = plant.GetMyMutableContextFromRoot(ctx)
+    plant.SetFreeBodyPose(pctx, slider, RigidTransform(RollPitchYaw(0, 0, start[2]), [start[0], start[1], z0]))
+    p0 = path.value(0.0).ravel()
+    jx.set_translation(pctx, p0[0])
+    jy.set_translation(pctx, p0[1])
+    return sim, diagram, plant, pctx, slider, (jx, jy), path, w
+
+
+def built_world(plant, pctx, slider) -> dict[str, Any]:
+    """What a trial's plant holds, read back from it: each collision geometry's Coulomb friction
+    (static, dynamic) by name, the slider's mass (kg), centre of mass in its frame (m), moment of
+    inertia about the vertical axis through that centre (kg m^2) and pose [x, y, theta]."""
+    from pydrake.math import RollPitchYaw
+
+    inspector = plant.get_geometry_query_input_port().Eval(pctx).inspector()
+    friction = {}
+    for body in (slider, plant.GetBodyByName("tip"), plant.world_body()):
+        for gid in plant.GetCollisionGeometriesForBody(body):
+            mu = inspector.GetProximityProperties(gid).GetProperty("material", "coulomb_friction")
+            friction[inspector.GetName(gid)] = [mu.static_friction(), mu.dynamic_friction()]
+    inertia = slider.CalcSpatialInertiaInBodyFrame(pctx)
+    com = np.asarray(inertia.get_com())
+    about_com = inertia.Shift(com)  # about the centre of mass, in the body frame
+    pose = plant.EvalBodyPoseInWorld(pctx, slider)
+    return {
+        "friction": friction,
+        "mass": float(inertia.get_mass()),
+        "com": com[:2].tolist(),
+        "izz": float(about_com.CalcRotationalInertia().get_moments()[2]),
+        "pose": [*pose.translation()[:2].tolist(), float(RollPitchYaw(pose.rotation()).yaw_angle())],
+    }
+
+
+def simulate(
+    scenario: Scenario,
+    rows: dict[str, np.ndarray],
+    execution: Execution | None = None,
+    world: dict[str, Any] | None = None,
+    controller=None,
+) -> Outcome:
+    """Run the plan (``rows``: the columns of ``trajectory.csv``) in the nominal world or in one
+    trial's ``world`` (:meth:`Perturbation.draw`): ``open-loop`` replays the plan's pusher
+    motion; ``tvlqr`` (:class:`study.execution.control.TVLQR`) and ``mpc`` (:class:`study.execution.mpc.MPC`)
+    correct the command from the measured state at their control period. ``controller`` (from
+    :func:`make_controller`, reset here) saves building the same one for every trial. The
+    outcome's ``settings`` hold the drawn ``world`` and, read back from the plant at the start,
+    ``world_built`` (:func:`built_world`)."""
+    from pydrake.math import RollPitchYaw
+
+    ex = execution or Execution()
+    t0 = time.perf_counter()
+    if controller is None:
+        controller = make_controller(scenario, rows, ex)
+    else:
+        controller.reset()
+    sim, diagram, plant, pctx, slider, (jx, jy), path, w = setup(scenario, rows, world, controller is not None)
+    ctx = sim.get_mutable_context()
+    start = np.asarray(scenario.start, float) + np.asarray(w["pose_offset"], float)
+    readback = built_world(plant, pctx, slider)
+    log, tracking, penetration = [], 0.0, 0.0
+    end = path.end_time()
+    if controller is not None:
+        offset = diagram.GetInputPort("pusher_offset")
+        offset.FixValue(ctx, np.zeros(4))
+        period, n_control = controller.tracking.period, 0
+    diverged = ""
+    for t in np.arange(1, int(round(end / LOG_STEP)) + 1) * LOG_STEP:
+        try:
+            if controller is not None:
+                while n_control * period < t - 1e-9:  # the control instants before this log time
+                    t_control = max(n_control * period, ctx.get_time())
+                    sim.AdvanceTo(t_control)
+                    controller.step(
+                        t_control, controller.contact_point(_measure(plant, pctx, slider, (jx, jy)), PUSHER_RADIUS)
+                    )
+                    offset.FixValue(ctx, controller.offset())
+                    n_control += 1
+            sim.AdvanceTo(max(float(t), ctx.get_time()))
+            pose = plant.EvalBodyPoseInWorld(pctx, slider)
+            theta = RollPitchYaw(pose.rotation()).yaw_angle()
+            q = np.array([jx.get_translation(pctx), jy.get_translation(pctx)])
+            command = path.value(float(t)).ravel() + (controller.offset()[:2] if controller is not None else 0.0)
+            tracking = max(tracking, float(np.linalg.norm(q - command)))
+            contacts = plant.get_contact_results_output_port().Eval(pctx)
+            for k in range(contacts.num_point_pair_contacts()):
+                info = contacts.point_pair_contact_info(k)
+                names = {plant.get_body(info.bodyA_index()).name(), plant.get_body(info.bodyB_index()).name()}
+                if names == {"slider", "tip"}:
+                    penetration = max(penetration, float(info.point_pair().depth))
+            log.append([t, *pose.translation()[:2], theta, *q])
+        except RuntimeError as exc:  # a state gone non-finite: the trial fails, the rest goes on
+            diverged = f"the simulation diverged at t = {t:.3f} s: {str(exc).splitlines()[0][:160]}"
+            break
+    final = np.array(log[-1][1:4]) if log else np.asarray(start, float)
+    planned = np.array([rows["x_s"][-1], rows["y_s"][-1], rows["theta_s"][-1]])
+    err_pos = float(np.linalg.norm(final[:2] - planned[:2]))
+    err_th = float(abs(wrap_angle(final[2] - planned[2])))
+    ok = not diverged and err_pos <= ex.tol_pos and err_th <= ex.tol_theta and penetration <= PENETRATION_TOL
+    return Outcome(
+        success=bool(ok),
+        final_pose=final.tolist(),
+        planned_pose=planned.tolist(),
+        error_pos=err_pos,
+        error_theta=err_th,
+        max_penetration=penetration,
+        max_tracking_error=tracking,
+        wall_time=time.perf_counter() - t0,
+        controller=ex.controller,
+        effort=float(controller.effort) if controller is not None else 0.0,
+        solve_times=list(getattr(controller, "solve_times", [])),
+        fallbacks=int(getattr(controller, "fallbacks", 0)),
+        error=diverged,
+        settings=asdict(ex)
+        | {"world": w, "world_built": readback}
+        | {
+            "time_step_s": TIME_STEP,
+            "slider_height_m": SLIDER_HEIGHT,
+            "support_radius_m": SUPPORT_RADIUS,
+            "pusher_radius_m": PUSHER_RADIUS,
+            "pusher_gains": list(PUSHER_GAINS),
+            "penetration_tol_m": PENETRATION_TOL,
+            "settle_s": SETTLE,
+        },
+        trajectory=np.array(log) if log else np.zeros((0, 6)),
+    )
+
+
+def draw_worlds(perturbation: Perturbation, count: int, seed: int = 0) -> list[dict[str, Any]]:
+    """The worlds of ``count`` trials, drawn in turn by a generator seeded with ``seed``."""
+    rng = np.random.default_rng(seed)
+    return [perturbation.draw(rng) for _ in range(count)]
+
+
+def trials(
+    scenario: Scenario,
+    rows: dict[str, np.ndarray],
+    perturbation: Perturbation,
+    count: int,
+    seed: int = 0,
+    execution: Execution | None = None,
+    progress: bool = False,
+) -> list[Outcome]:
+    """``count`` executions of the plan, each in a world drawn from ``perturbation`` with the
+    generator seeded by ``seed`` (the same seed gives the same worlds); ``progress`` shows a bar on stderr."""
+    if not (isinstance(count, int) and count >= 1):
+        raise ValueError(f"trials: a count >= 1, got {count!r}")
+    worlds = draw_worlds(perturbation, count, seed)
+    if progress and count > 1:
+        from tqdm import tqdm
+
+        worlds = tqdm(worlds, desc="trials", unit="trial", file=sys.stderr, disable=None)
+    controller = make_controller(scenario, rows, execution or Execution())  # the same for every world
+    return [simulate(scenario, rows, execution, world, controller) for world in worlds]
+
+
+__all__ = [
+    "Execution",
+    "Outcome",
+    "Perturbation",
+    "build",
+    "built_world",
+    "closest_boundary_point",
+    "draw_worlds",
+    "contact_normals",
+    "make_controller",
+    "setup",
+    "simulate",
+    "trials",
+]

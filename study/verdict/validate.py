@@ -1,0 +1,180 @@
+"""Independent validation of a returned point: residuals recomputed, verdicts decided here.
+
+``success``: the point solves the MPCC, every residual within its threshold below.
+``faithful``: (pushing only) the plan's forces, replayed on the continuous dynamics
+(:mod:`study.verdict.replay`), end within ``FIDELITY_POS`` and ``FIDELITY_THETA`` of the plan.
+The pushing metrics are recomputed with plain numpy geometry from the unpacked
+trajectory, not with the transcription's CasADi expressions.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from problems import geometry as geo
+from problems.mpcc import MPCC
+
+CONSTRAINT_TOL = 1e-6  # max violation of any row or bound (units of the row)
+COMPLEMENTARITY_TOL = 1e-6  # max_i min(|G_i|, |H_i|) and sign violation
+PENETRATION_TOL = 1e-6  # m, pusher inside the slider
+FORCE_GAP_TOL = 1e-6  # N m, normal force times distance to its side's segment
+CONE_TOL = 1e-6  # N, |f_t| - mu_p lambda and -lambda
+SLIP_TOL = 1e-6  # N m, normal force times sliding distance over a knot spacing (lambda |w| h)
+GOAL_SLACK = 1e-6  # added to each goal tolerance (rad or m)
+FIDELITY_POS = 1e-3  # m, replayed final position within 1 mm of the plan's
+FIDELITY_THETA = math.radians(0.5)  # rad, replayed final angle within half a degree
+
+
+def pushing_trajectory(mpcc: MPCC, x: np.ndarray) -> dict[str, Any]:
+    """Knot times, states, controls and forces of a pushing MPCC point.
+
+    With collocation also the interval midpoints: times ``tc``, states ``XC``, controls ``UC``
+    and forces ``lam_c``, ``ft_c`` (the mean of the two knot forces).
+    """
+    b = mpcc.unpack(x)
+    meta = mpcc.meta
+    N, h = meta["knots"], meta["dt"]
+    t = np.asarray(meta["times"], float) if "times" in meta else np.arange(N + 1) * h
+    traj = {
+        "t": t,
+        "X": b["X"],
+        "U": b["U"],
+        "lam": b["lam"],
+        "ft": b["ft"],
+        "interpolation": meta["force_interpolation"],
+        # the states at which the forces act: Euler's step n at x_{n+1} (or x_n), collocation's at its knots
+        "XF": b["X"]
+        if meta["transcription"] == "collocation"
+        else b["X"][1:]
+        if meta["euler_contact"] == "end"
+        else b["X"][:-1],
+    }
+    if "XC" in b:
+        traj |= {
+            "tc": (t[:-1] + t[1:]) / 2,
+            "XC": b["XC"],
+            "UC": b["UC"],
+            "lam_c": (b["lam"][:-1] + b["lam"][1:]) / 2,
+            "ft_c": (b["ft"][:-1] + b["ft"][1:]) / 2,
+        }
+    return traj
+
+
+def contact_metrics(
+    scenario, X: np.ndarray, lam: np.ndarray, ft: np.ndarray, h: float, XF: np.ndarray | None = None
+) -> dict[str, float]:
+    """Penetration (at every state of ``X``), force-at-a-distance, cone and slip violations
+    (at the states ``XF`` where the forces act, default ``X``) recomputed in numpy."""
+    V = np.asarray(scenario.vertices, float)
+    t, n, length = geo.side_frames(V)
+    K = len(lam)
+    sd = geo.point_polygon_signed_distance(contact_points_body(X), V)
+    out = {"penetration": float(max(0.0, -sd.min()))}
+    X = X if XF is None else XF
+    pb = contact_points_body(X)
+    dist = np.stack([geo.point_segment_distance(pb[:K], V[k], V[(k + 1) % len(V)]) for k in range(len(V))], 1)
+    out["force_gap"] = float(np.max(np.abs(lam) * dist, initial=0.0))
+    out["cone"] = float(max(np.max(np.abs(ft) - scenario.mu_pusher * lam, initial=0.0), np.max(-lam, initial=0.0), 0.0))
+    slip = []
+    for j in range(K):
+        x = X[j]
+        R = geo.rot(x[2])
+        vb = R.T @ (x[8:10] - x[5:7]) - x[7] * np.array([-pb[j, 1], pb[j, 0]])
+        slip.append(np.abs(t @ vb))
+    out["slip"] = float(np.max(np.abs(lam) * np.array(slip) * h, initial=0.0)) if K else 0.0
+    out["max_normal_force"] = float(np.max(lam, initial=0.0))
+    return out
+
+
+def contact_points_body(X: np.ndarray) -> np.ndarray:
+    """Pusher position in the slider frame, p_B = R(theta)^T (p - s), per row of X (m)."""
+    return np.array([geo.rot(x[2]).T @ (x[3:5] - x[0:2]) for x in X]).reshape(-1, 2)
+
+
+def push_forces_body(scenario, lam: np.ndarray, ft: np.ndarray) -> np.ndarray:
+    """F_B = sum_k (-lambda_k n_k + f_k t_k) per knot (N, body frame)."""
+    t, n, _ = geo.side_frames(np.asarray(scenario.vertices, float))
+    return -lam @ n + ft @ t
+
+
+def replay_plan(scenario, traj: dict[str, Any]) -> np.ndarray:
+    """Slider states (N+1, 6) at the knots, replayed under the plan's forces and contact
+    points, interpolated between knots as the transcription assumes (:mod:`study.verdict.replay`)."""
+    from study.verdict.replay import replay
+
+    X, lam, ft = traj["X"], traj["lam"], traj["ft"]
+    fb = push_forces_body(scenario, lam, ft)
+    pb = contact_points_body(traj["XF"])
+    mid = None
+    if traj["interpolation"] == "quadratic":
+        mid = (push_forces_body(scenario, traj["lam_c"], traj["ft_c"]), contact_points_body(traj["XC"]))
+    return replay(scenario, traj["t"], X, fb, pb, traj["interpolation"], midpoints=mid)
+
+
+def fidelity(scenario, traj: dict[str, Any]) -> dict[str, float]:
+    """Final-pose drift of the force replay from the plan (m and rad)."""
+    X, Y = traj["X"], replay_plan(scenario, traj)
+    d = Y[-1, 0:3] - X[-1, 0:3]
+    return {
+        "drift_pos": float(np.hypot(d[0], d[1])),
+        "drift_theta": float(abs(d[2])),
+        "replay_final": Y[-1, 0:3].tolist(),
+    }
+
+
+def validate(mpcc: MPCC, x: np.ndarray, with_fidelity: bool = True) -> dict[str, Any]:
+    """All metrics and the two verdicts for a point of ``mpcc`` (in its own variables)."""
+    x = np.asarray(x, float).ravel()[: mpcc.nx]
+    m: dict[str, Any] = {}
+    if not np.all(np.isfinite(x)):
+        return {"success": False, "faithful": False, "reason": "non-finite point"}
+    m["constraint_violation"] = mpcc.constraint_violation(x)
+    comp = mpcc.complementarity_residual(x)
+    m["complementarity"] = max(comp["min"], comp["sign"])
+    m["complementarity_product"] = comp["product"]
+    m["objective_check"] = mpcc.functions.objective(x, mpcc.p_value)
+    checks = {"constraint_violation": CONSTRAINT_TOL, "complementarity": COMPLEMENTARITY_TOL}
+    if mpcc.meta.get("kind") == "pushing":
+        sc = mpcc.meta["scenario"]
+        traj = pushing_trajectory(mpcc, x)
+        m |= contact_metrics(sc, traj["X"], traj["lam"], traj["ft"], mpcc.meta["dt"], traj["XF"])
+        if "XC" in traj:  # the midpoints carry contact conditions of their own
+            mid = contact_metrics(sc, traj["XC"], traj["lam_c"], traj["ft_c"], mpcc.meta["dt"])
+            m |= {k: max(m[k], v) for k, v in mid.items()}
+        err = np.abs(traj["X"][-1, 0:3] - np.asarray(sc.goal))
+        m["goal_error_pos"] = float(np.hypot(err[0], err[1]))
+        m["goal_error_theta"] = float(err[2])
+        m["goal_excess"] = float(np.max(err - np.asarray(sc.goal_tolerance)))
+        checks |= {
+            "penetration": PENETRATION_TOL,
+            "force_gap": FORCE_GAP_TOL,
+            "cone": CONE_TOL,
+            "slip": SLIP_TOL,
+            "goal_excess": GOAL_SLACK,
+        }
+        if with_fidelity:
+            try:
+                m |= fidelity(sc, traj)
+                m["faithful"] = m["drift_pos"] <= FIDELITY_POS and m["drift_theta"] <= FIDELITY_THETA
+            except Exception as exc:  # an integration failure is a finding, not a crash
+                m["faithful"], m["fidelity_error"] = False, str(exc)
+    failed = [k for k, tol in checks.items() if not m[k] <= tol]
+    m["success"] = not failed
+    m["failed_checks"] = failed
+    return m
+
+
+THRESHOLDS = {
+    "constraint_violation": CONSTRAINT_TOL,
+    "complementarity": COMPLEMENTARITY_TOL,
+    "penetration": PENETRATION_TOL,
+    "force_gap": FORCE_GAP_TOL,
+    "cone": CONE_TOL,
+    "slip": SLIP_TOL,
+    "goal_excess": GOAL_SLACK,
+    "drift_pos": FIDELITY_POS,
+    "drift_theta": FIDELITY_THETA,
+}
