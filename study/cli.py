@@ -103,14 +103,48 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _cmd_execute(args: argparse.Namespace) -> int:
-    from dataclasses import asdict
+    import numpy as np
 
+    from study.execution.simulator import trials
+    from study.io import atomic_write, jsonable
+
+    plan = args.plan
+    doc, scenario, frame, rows = _read_plan(args)
+    execution, perturbation = _execution_settings(args)
+    out = plan if args.out is None else args.out
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out: {out} is a file; give a folder")
+    from solvers import MISSING
+
+    if "snopt" in MISSING:  # Drake carries both SNOPT and the simulator
+        raise UsageError(f"execute needs Drake, which is not installed ({MISSING['snopt']}); pip install drake")
+    outcomes = trials(scenario, rows, perturbation, args.trials, args.seed, execution, progress=True)
+    ok = sum(o.success for o in outcomes)
+    doc = _execution_doc(plan, args, execution, perturbation, outcomes)
+    table = _execution_table(outcomes)
+    from study.report.figures import execution as execution_figure
+
+    figure = execution_figure(frame, outcomes, execution.controller)
+    atomic_write(out / "execution.json", json.dumps(jsonable(doc), indent=1).encode())
+    atomic_write(out / "execution.csv", table.to_csv(index=False).encode())
+    atomic_write(out / "execution.png", figure)
+    worst = max(outcomes, key=lambda o: o.error_pos)
+    print(
+        f"{plan}: {ok}/{len(outcomes)} executions ({execution.controller}) within {1e3 * execution.tol_pos:g} mm / "
+        f"{np.degrees(execution.tol_theta):g} deg of the plan; largest final error {1e3 * worst.error_pos:.2f} mm, "
+        f"{np.degrees(worst.error_theta):.2f} deg; deepest pusher penetration {1e3 * max(o.max_penetration for o in outcomes):.3f} mm"
+    )
+    print(f"wrote {out}/execution.json, execution.csv, execution.png")
+    return 0 if ok == len(outcomes) else 1
+
+
+def _read_plan(args: argparse.Namespace):
+    """(result.json, scenario, trajectory.csv frame, its columns as arrays) of ``args.plan``,
+    checked for what ``--controller`` needs; a ``UsageError`` naming what is wrong otherwise."""
     import numpy as np
     import pandas as pd
 
     from problems import Scenario, ScenarioError
-    from study.execution.simulator import Execution, Perturbation, trials
-    from study.io import atomic_write, jsonable
 
     plan = args.plan
     try:
@@ -141,6 +175,13 @@ def _cmd_execute(args: argparse.Namespace) -> int:
         raise UsageError(
             f"PLAN_DIR: the plan in {plan} did not validate (result.json success is not true); execute a valid plan"
         )
+    return doc, scenario, frame, rows
+
+
+def _execution_settings(args: argparse.Namespace):
+    """The :class:`Execution` and :class:`Perturbation` the flags give (a ``UsageError`` naming a bad one)."""
+    from study.execution.simulator import Execution, Perturbation
+
     try:
         execution = Execution(
             controller=args.controller,
@@ -154,17 +195,20 @@ def _cmd_execute(args: argparse.Namespace) -> int:
         raise UsageError(text.replace("perturbation.", "--perturb ").replace("perturbation:", "--perturb:")) from None
     if args.trials < 1:
         raise UsageError(f"--trials: a count >= 1, got {args.trials}")
-    out = plan if args.out is None else args.out
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out: {out} is a file; give a folder")
-    from solvers import MISSING
+    return execution, perturbation
 
-    if "snopt" in MISSING:  # Drake carries both SNOPT and the simulator
-        raise UsageError(f"execute needs Drake, which is not installed ({MISSING['snopt']}); pip install drake")
-    outcomes = trials(scenario, rows, perturbation, args.trials, args.seed, execution, progress=True)
+
+def _execution_doc(plan: Path, args: argparse.Namespace, execution, perturbation, outcomes) -> dict:
+    """``execution.json``: the settings, the success rate, the feedback's solve times and every trial
+    with the world it ran in (drawn, and read back from the plant)."""
+    from dataclasses import asdict
+
+    import numpy as np
+
     ok = sum(o.success for o in outcomes)
     per_trial = [
-        {k: v for k, v in vars(o).items() if k not in ("trajectory", "settings")} | {"world": o.settings["world"]}
+        {k: v for k, v in vars(o).items() if k not in ("trajectory", "settings")}
+        | {"world": o.settings["world"], "world_built": o.settings["world_built"]}
         for o in outcomes
     ]
     steps = np.concatenate([o.solve_times for o in outcomes])
@@ -187,9 +231,17 @@ def _cmd_execute(args: argparse.Namespace) -> int:
         "seed": args.seed,
         "perturbation": asdict(perturbation),
         "tolerance": {"pos_m": execution.tol_pos, "theta_rad": execution.tol_theta},
-        "settings": {k: v for k, v in outcomes[0].settings.items() if k != "world"},
+        "settings": {k: v for k, v in outcomes[0].settings.items() if k not in ("world", "world_built")},
         "outcomes": per_trial,
     }
+    return doc
+
+
+def _execution_table(outcomes):
+    """``execution.csv``: a row per trial."""
+    import numpy as np
+    import pandas as pd
+
     table = pd.DataFrame(
         [
             {
@@ -213,20 +265,7 @@ def _cmd_execute(args: argparse.Namespace) -> int:
             for i, o in enumerate(outcomes)
         ]
     )
-    from study.report.figures import execution as execution_figure
-
-    figure = execution_figure(frame, outcomes, execution.controller)
-    atomic_write(out / "execution.json", json.dumps(jsonable(doc), indent=1).encode())
-    atomic_write(out / "execution.csv", table.to_csv(index=False).encode())
-    atomic_write(out / "execution.png", figure)
-    worst = max(outcomes, key=lambda o: o.error_pos)
-    print(
-        f"{plan}: {ok}/{len(outcomes)} executions ({execution.controller}) within {1e3 * execution.tol_pos:g} mm / "
-        f"{np.degrees(execution.tol_theta):g} deg of the plan; largest final error {1e3 * worst.error_pos:.2f} mm, "
-        f"{np.degrees(worst.error_theta):.2f} deg; deepest pusher penetration {1e3 * max(o.max_penetration for o in outcomes):.3f} mm"
-    )
-    print(f"wrote {out}/execution.json, execution.csv, execution.png")
-    return 0 if ok == len(outcomes) else 1
+    return table
 
 
 def _schedule_arg(text: str):

@@ -36,9 +36,9 @@ from multiprocessing import connection as mp_connection
 from pathlib import Path
 from typing import Any
 
-from study import failures
 from study.campaign.config import RunSpec, StudyConfig, expand
 from study.io import atomic_write, jsonable
+from study.verdict import failures
 
 HARD_FACTOR, HARD_GRACE = 3.0, 60.0  # wall-time backstop = HARD_FACTOR * time_limit + HARD_GRACE (s)
 

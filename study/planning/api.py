@@ -20,6 +20,7 @@ from study.planning.schedules import Schedule, ScheduleRun, polish_from, run, sc
 from study.verdict.validate import validate
 
 Start = np.ndarray | Callable[[], np.ndarray | None] | None  # a try's start point, or how to compute it
+Try = tuple[str, Schedule, Start, float]  # start name, schedule, start point, share of the time left
 
 
 @dataclass
@@ -99,119 +100,149 @@ def solve(
     (:mod:`study.planning.refine`) until the plan is faithful (a finer plan that is not valid ends it);
     the most faithful valid plan it met is returned. ``False`` solves on the given mesh only.
     """
-    t0, cpu0 = time.perf_counter(), cpu_seconds()
     if schedule is None:  # the backend's own default scheme (scholtes; FATROP: penalty)
         schedule = REGISTRY[solver].schedule if solver in REGISTRY else "scholtes"
-    sch = schedule_from(schedule)
-    config: dict[str, Any] = {"solver": solver, "schedule": sch.to_dict(), "options": dict(options or {})}
+    run_ = _Solve(solver, schedule_from(schedule), options, time_limit, with_fidelity)
+    mpcc = run_.problem(problem, transcription, friction, knots)
+    tries = run_.starts(problem, mpcc, transcription, friction, knots, x0)
+    ref = refinement_from(refinement, mpcc) if with_fidelity else None  # refinement is judged by the replay
+    if ref is not None:
+        run_.config["refinement"] = ref.to_dict()
+    res, metrics = run_.attempt(mpcc, tries, 0)
+    start = metrics["start"]  # "euler", "euler-elastic", "guess" or "given": the first solve that counted
+    if ref is not None:
+        mpcc, res, metrics = run_.refine(mpcc, res, metrics, ref)
+    metrics["start"] = start
+    return run_.record(mpcc, res, metrics)
 
-    def remaining() -> float | None:
-        return None if time_limit is None else time_limit - (cpu_seconds() - cpu0)
 
-    runs: list[tuple[int, ScheduleRun]] = []
+class _Solve:
+    """The state one :func:`solve` call carries between its steps: the backend, schedule and
+    options, the CPU-time budget, the configuration recorded and every schedule run so far
+    (with the refinement round it belongs to; -1 for the Euler start of collocation)."""
 
-    def from_sigma(sigma0: float) -> Schedule:
+    def __init__(self, solver: str, sch: Schedule, options, time_limit: float | None, with_fidelity: bool) -> None:
+        self.solver, self.sch, self.options = solver, sch, options
+        self.time_limit, self.with_fidelity = time_limit, with_fidelity
+        self.t0, self.cpu0 = time.perf_counter(), cpu_seconds()
+        self.config: dict[str, Any] = {"solver": solver, "schedule": sch.to_dict(), "options": dict(options or {})}
+        self.runs: list[tuple[int, ScheduleRun]] = []
+        self.t_build = 0.0
+
+    def remaining(self) -> float | None:
+        """CPU s left of the time limit (None: no limit)."""
+        return None if self.time_limit is None else self.time_limit - (cpu_seconds() - self.cpu0)
+
+    def from_sigma(self, sigma0: float) -> Schedule:
         """The schedule for a start close to a plan: begun no looser than sigma0, with the
         polish tried after every stage (such stages are often degenerate well before their
         sigma is small, while the branch they identify is already right)."""
+        sch = self.sch
         return replace(sch, sigma0=max(sch.sigma_min, min(sch.sigma0, sigma0)), polish_each_stage=True)
 
-    form = stage_form(solver) if transcription == "euler" else {}
-    if isinstance(problem, MPCC):
-        mpcc = problem
-    else:
-        scenario = load_scenario(problem)
-        mpcc = build_pushing(scenario, transcription=transcription, friction=friction, knots=knots, **form)
-        config |= {"transcription": transcription, "friction": friction, "knots": mpcc.meta["knots"]}
-    t_build = time.perf_counter() - t0  # s building the MPCC; the solves report their own set-up
-    # (start name, schedule, start point, share of the time left) of each try, the later ones
-    # fallbacks; a start point may be a function that computes it (None: the try is skipped)
-    starts: list[tuple[str, Schedule, Start, float]] = [("given" if x0 is not None else "guess", sch, x0, 1.0)]
-    if not isinstance(problem, MPCC) and transcription == "collocation" and x0 is None:
-        # start from an Euler plan of the same task, solved by the same backend (study.planning.refine),
-        # first under the studied schedule, then under the elastic one; such a try ends when its
-        # first stage fails (a recovery never rescued one). The default guess under the full
-        # schedule is the last fallback, with the time left. The seed's Euler (contact at the
-        # start of each step) is the better start (docs/decisions.md).
+    # ------------------------------------------------------------------ the problem
+    def problem(self, problem, transcription: str, friction: str, knots: int | None) -> MPCC:
+        """The MPCC: the user's own, or the scenario's pushing MPCC in the backend's layout."""
+        if isinstance(problem, MPCC):
+            mpcc = problem
+        else:
+            form = stage_form(self.solver) if transcription == "euler" else {}
+            mpcc = build_pushing(
+                load_scenario(problem), transcription=transcription, friction=friction, knots=knots, **form
+            )
+            self.config |= {"transcription": transcription, "friction": friction, "knots": mpcc.meta["knots"]}
+        self.t_build = time.perf_counter() - self.t0  # s building the MPCC; the solves report their own set-up
+        return mpcc
+
+    # ------------------------------------------------------------------ the start
+    def starts(self, problem, mpcc: MPCC, transcription: str, friction: str, knots, x0) -> list[Try]:
+        """The tries of the first solve: (start name, schedule, start point, share of the time
+        left), the later ones fallbacks; a start point may be a function that computes it (None:
+        the try is skipped). Collocation starts from an Euler plan of the same task, solved by
+        the same backend, first under the studied schedule, then under the elastic one; such a
+        try ends when its first stage fails (a recovery never rescued one). The default guess
+        under the full schedule is the last fallback, with the time left. The seed's Euler
+        (contact at the start of each step) is the better start (docs/decisions.md)."""
+        if isinstance(problem, MPCC) or transcription != "collocation" or x0 is not None:
+            return [("given" if x0 is not None else "guess", self.sch, x0, 1.0)]
+        scenario = mpcc.meta["scenario"]
         coarse = build_pushing(
             scenario,
             transcription="euler",
             friction=friction,
             knots=knots,
             euler_contact="start",
-            **stage_form(solver),
+            **stage_form(self.solver),
         )
 
         def euler_plan(schedule: Schedule) -> Callable[[], np.ndarray | None]:
             def start() -> np.ndarray | None:
-                plan = run(coarse, solver, schedule, options=options, time_limit=remaining())
-                runs.append((-1, plan))
+                plan = run(coarse, self.solver, schedule, options=self.options, time_limit=self.remaining())
+                self.runs.append((-1, plan))
                 if not validate(coarse, plan.x, with_fidelity=False)["success"]:
                     return None
-                return initial_guess(
-                    mpcc, SliderModel(mpcc.meta["scenario"]), overrides=euler_start(coarse.unpack(plan.x))
-                )
+                return initial_guess(mpcc, SliderModel(scenario), overrides=euler_start(coarse.unpack(plan.x)))
 
             return start
 
-        near = replace(from_sigma(EULER_START_SIGMA0), max_recoveries=0)
-        starts = [("euler", near, euler_plan(sch), EULER_START_SHARE)]
-        if sch.scheme != EULER_ELASTIC.scheme:
-            starts.append(("euler-elastic", near, euler_plan(EULER_ELASTIC), EULER_START_SHARE))
-        starts.append(("guess", sch, None, 1.0))
-        config["euler_start"] = {"elastic_schedule": EULER_ELASTIC.to_dict(), "sigma0": EULER_START_SIGMA0}
-    ref = refinement_from(refinement, mpcc) if with_fidelity else None  # refinement is judged by the replay
-    if ref is not None:
-        config["refinement"] = ref.to_dict()
+        near = replace(self.from_sigma(EULER_START_SIGMA0), max_recoveries=0)
+        tries: list[Try] = [("euler", near, euler_plan(self.sch), EULER_START_SHARE)]
+        if self.sch.scheme != EULER_ELASTIC.scheme:
+            tries.append(("euler-elastic", near, euler_plan(EULER_ELASTIC), EULER_START_SHARE))
+        tries.append(("guess", self.sch, None, 1.0))
+        self.config["euler_start"] = {"elastic_schedule": EULER_ELASTIC.to_dict(), "sigma0": EULER_START_SIGMA0}
+        return tries
 
-    def attempt(problem: MPCC, tries: list[tuple[str, Schedule, Start, float]], round_: int, from_plan: bool = False):
-        """Solve under the first of ``tries`` (name, schedule, start point, None for
-        ``problem.x0`` or a function giving it, share of the time left) whose point is valid; the later ones are
-        fallbacks; ``metrics["start"]`` names the one that gave the point. Every solve tried
-        is recorded in ``runs`` under ``round_`` (its stages, iterations and time count).
-        ``from_plan``: ``problem.x0`` is a valid plan interpolated onto a finer mesh, so first
-        only the branch it identifies is polished. (The Euler start is not such a plan: its
-        forces act over whole steps, and the branch it gives collocation's midpoints is not
-        feasible.)"""
+    # ------------------------------------------------------------------ the homotopy
+    def attempt(self, problem: MPCC, tries: list[Try], round_: int, from_plan: bool = False):
+        """Solve under the first of ``tries`` whose point is valid; the later ones are fallbacks;
+        ``metrics["start"]`` names the one that gave the point. Every solve tried is recorded in
+        ``runs`` under ``round_``. ``from_plan``: ``problem.x0`` is a valid plan interpolated onto
+        a finer mesh, so first only the branch it identifies is polished. (The Euler start is not
+        such a plan: its forces act over whole steps, and the branch it gives collocation's
+        midpoints is not feasible.)"""
 
         def accept(x: np.ndarray) -> bool:
             return bool(validate(problem, x, with_fidelity=False)["success"])
 
         if from_plan:
-            res = polish_from(problem, solver, problem.x0, options=options, accept=accept, time_limit=remaining())
-            runs.append((round_, res))
+            res = polish_from(
+                problem, self.solver, problem.x0, options=self.options, accept=accept, time_limit=self.remaining()
+            )
+            self.runs.append((round_, res))
             if res.polished:
-                return res, validate(problem, res.x, with_fidelity=with_fidelity) | {"start": "plan"}
+                return res, validate(problem, res.x, with_fidelity=self.with_fidelity) | {"start": "plan"}
         for name, schedule, start, share in tries:
             if callable(start):
                 start = start()
                 if start is None:  # no such start (its Euler plan is not valid)
                     continue
-            left = remaining()
+            left = self.remaining()
             res = run(
                 problem,
-                solver,
+                self.solver,
                 schedule,
-                options=options,
+                options=self.options,
                 accept=accept,
                 time_limit=None if left is None else share * left,
                 x0=start,
             )
-            runs.append((round_, res))
-            metrics = validate(problem, res.x, with_fidelity=with_fidelity) | {"start": name}
-            left = remaining()
+            self.runs.append((round_, res))
+            metrics = validate(problem, res.x, with_fidelity=self.with_fidelity) | {"start": name}
+            left = self.remaining()
             if metrics["success"] or (left is not None and left <= 0):
                 break
         return res, metrics
 
-    res, metrics = attempt(mpcc, starts, 0)
-    start_used = metrics["start"]
-    rounds = 0
-    warm = from_sigma(REFINE_SIGMA0)
-    if ref is not None:
-        best = (mpcc, res, metrics)  # the most faithful valid plan so far is the one returned
+    # ------------------------------------------------------------------ the refinement
+    def refine(self, mpcc: MPCC, res: ScheduleRun, metrics: dict[str, Any], ref: Refinement):
+        """Bisect the drifting intervals and re-solve from the interpolated plan while the plan
+        is valid and not faithful; the most faithful valid plan met is returned."""
+        rounds = 0
+        warm = self.from_sigma(REFINE_SIGMA0)
+        best = (mpcc, res, metrics)
         while metrics["success"] and not _within(metrics, ref) and rounds < ref.max_rounds:
-            left = remaining()
+            left = self.remaining()
             if left is not None and left <= 0:
                 break
             try:
@@ -221,7 +252,8 @@ def solve(
             if len(mesh) > ref.max_knots:
                 break
             finer = refined_problem(mpcc, res.x, mesh)
-            res_f, metrics_f = attempt(finer, [("plan", warm, None, 1.0), ("plan", sch, None, 1.0)], rounds + 1, True)
+            tries = [("plan", warm, None, 1.0), ("plan", self.sch, None, 1.0)]
+            res_f, metrics_f = self.attempt(finer, tries, rounds + 1, True)
             rounds += 1
             if not metrics_f["success"]:
                 break
@@ -231,31 +263,34 @@ def solve(
         mpcc, res, metrics = best
         metrics["refinement_rounds"] = rounds
         metrics["knots_final"] = mpcc.meta["knots"]
-    # "euler", "euler-elastic", "guess" or "given": the start of the first solve that counted
-    metrics["start"] = start_used
-    wall = time.perf_counter() - t0
-    return RunRecord(
-        problem=mpcc.name,
-        solver=solver,
-        schedule=sch.to_dict(),
-        status=res.status,
-        raw_status=res.raw_status,
-        success=bool(metrics["success"]),
-        faithful=metrics.get("faithful"),
-        objective=float(metrics.get("objective_check", np.nan)),  # the MPCC objective at the returned point
-        iterations=sum(r.iterations for _, r in runs),
-        build_time=t_build + sum(r.build_time for _, r in runs),
-        solve_time=sum(r.solve_time for _, r in runs),
-        wall_time=wall,
-        metrics=metrics,
-        x=res.x,
-        stages=[dict(vars(s)) | {"round": k} for k, r in runs for s in r.stages],
-        trace=[t | {"round": k} for k, r in runs for t in r.trace],
-        evaluations={k: sum(r.evaluations.get(k, 0) for _, r in runs) for k in res.evaluations},
-        config=config,
-        mpcc=mpcc,
-        cpu_time=cpu_seconds() - cpu0,
-    )
+        return mpcc, res, metrics
+
+    # ------------------------------------------------------------------ the record
+    def record(self, mpcc: MPCC, res: ScheduleRun, metrics: dict[str, Any]) -> RunRecord:
+        """The validated record of the returned point, with every solve's stages and times."""
+        runs = self.runs
+        return RunRecord(
+            problem=mpcc.name,
+            solver=self.solver,
+            schedule=self.sch.to_dict(),
+            status=res.status,
+            raw_status=res.raw_status,
+            success=bool(metrics["success"]),
+            faithful=metrics.get("faithful"),
+            objective=float(metrics.get("objective_check", np.nan)),  # the MPCC objective at the returned point
+            iterations=sum(r.iterations for _, r in runs),
+            build_time=self.t_build + sum(r.build_time for _, r in runs),
+            solve_time=sum(r.solve_time for _, r in runs),
+            wall_time=time.perf_counter() - self.t0,
+            metrics=metrics,
+            x=res.x,
+            stages=[dict(vars(s)) | {"round": k} for k, r in runs for s in r.stages],
+            trace=[t | {"round": k} for k, r in runs for t in r.trace],
+            evaluations={k: sum(r.evaluations.get(k, 0) for _, r in runs) for k in res.evaluations},
+            config=self.config,
+            mpcc=mpcc,
+            cpu_time=cpu_seconds() - self.cpu0,
+        )
 
 
 EULER_ELASTIC = Schedule(scheme="elastic-inf")  # the second Euler plan that may start collocation

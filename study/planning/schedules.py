@@ -146,6 +146,13 @@ class ScheduleRun:
     def iterations(self) -> int:
         return sum(s.iterations for s in self.stages)
 
+    def add(self, stage: Stage, res) -> None:
+        """Record a stage: its row, the backend's trace and evaluation counts."""
+        self.stages.append(stage)
+        self.trace += [t | {"stage": stage.index} for t in res.trace]
+        for k, v in res.evaluations.items():
+            self.evaluations[k] = self.evaluations.get(k, 0) + v
+
     @property
     def build_time(self) -> float:
         return sum(s.build_time for s in self.stages)
@@ -210,37 +217,9 @@ def run(
                 break
             options = dict(options or {}) | {"max_cpu_time": left}
         p = np.r_[mpcc.p_value, sigma]
-        try:
-            res = backend.solve(nlp, x, p, lam_x0=lam_x, lam_g0=lam_g, options=options)
-        except Exception as exc:  # a backend bug must not take the run down
-            from solvers.base import failed
-
-            res = failed(f"{type(exc).__name__}: {exc}", x)
-        xb = res.x[:n]
-        finite = bool(np.all(np.isfinite(res.x)))
-        # a stage's point is usable when the backend converged, or when it stopped (e.g. with
-        # exploding multipliers at a degenerate pair) at a point feasible for this stage
-        good = finite and (res.status == "converged" or nlp.constraint_violation(res.x, p) <= sch.feas_tol)
-        stage = Stage(
-            index,
-            kind,
-            sigma,
-            res.status,
-            res.raw_status,
-            res.iterations,
-            res.build_time,
-            res.solve_time,
-            res.objective,
-            mpcc.constraint_violation(xb) if np.all(np.isfinite(xb)) else math.inf,
-            _residual(mpcc, xb) if np.all(np.isfinite(xb)) else math.inf,
-            accepted=good,
-            message=res.message,
-            cause=res.cause,
-        )
-        out.stages.append(stage)
-        out.trace += [t | {"stage": index} for t in res.trace]
-        for k, v in res.evaluations.items():
-            out.evaluations[k] = out.evaluations.get(k, 0) + v
+        res, stage = _stage(mpcc, nlp, backend, x, p, (lam_x, lam_g), options, (index, kind, sigma), sch.feas_tol)
+        out.add(stage, res)
+        xb, good = res.x[:n], stage.accepted
         if good or last_good is None:
             out.x, out.status, out.raw_status, out.objective = xb, res.status, res.raw_status, res.objective
         if good:
@@ -282,6 +261,41 @@ def run(
         if left is None or left > 0:  # the polish gets what is left of the time limit, no more
             polish(left)
     return out
+
+
+def _stage(mpcc: MPCC, nlp, backend, x, p, duals, options, where: tuple[int, str, float], feas_tol: float):
+    """One relaxed stage: the backend's solve of ``nlp`` at parameters ``p`` from ``x`` (and the
+    multipliers ``duals``), and its :class:`Stage` record (``where``: index, kind, sigma). Its
+    point is usable when the backend converged, or when it stopped (e.g. with exploding
+    multipliers at a degenerate pair) at a point feasible for this stage to ``feas_tol``."""
+    index, kind, sigma = where
+    try:
+        res = backend.solve(nlp, x, p, lam_x0=duals[0], lam_g0=duals[1], options=options)
+    except Exception as exc:  # a backend bug must not take the run down
+        from solvers.base import failed
+
+        res = failed(f"{type(exc).__name__}: {exc}", x)
+    xb = res.x[: mpcc.nx]
+    finite = bool(np.all(np.isfinite(res.x)))
+    good = finite and (res.status == "converged" or nlp.constraint_violation(res.x, p) <= feas_tol)
+    checked = bool(np.all(np.isfinite(xb)))
+    stage = Stage(
+        index,
+        kind,
+        sigma,
+        res.status,
+        res.raw_status,
+        res.iterations,
+        res.build_time,
+        res.solve_time,
+        res.objective,
+        mpcc.constraint_violation(xb) if checked else math.inf,
+        _residual(mpcc, xb) if checked else math.inf,
+        accepted=good,
+        message=res.message,
+        cause=res.cause,
+    )
+    return res, stage
 
 
 def polish_from(

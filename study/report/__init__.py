@@ -181,6 +181,7 @@ def _execution(out: Path, study: dict[str, Any], records: list[dict[str, Any]]) 
 
 
 def write_report(out: Path, with_animation: bool = True) -> Path:
+    """The tables, figures and ``REPORT.md`` of a study folder, from its run records."""
     out = Path(out)
     records = load_records(out)
     if not records:
@@ -190,6 +191,16 @@ def write_report(out: Path, with_animation: bool = True) -> Path:
         study["config"]  # noqa: B018 - a study.json without its config is unreadable too
     except (OSError, ValueError, KeyError, TypeError):
         study = {"config": {}}
+    data = _write_tables(out, records)
+    made, slopes = _write_figures(out, records, data, with_animation)
+    lines = _report_lines(out, study, records, data, made, slopes)
+    rep = out / "REPORT.md"
+    atomic_write(rep, ("\n".join(lines) + "\n").encode())
+    return rep
+
+
+def _write_tables(out: Path, records: list[dict]) -> dict:
+    """runs, stages and iterations tables and the summaries, written to ``out``; returned by name."""
     df = tables.runs_table(records)
     stages = tables.stages_table(records)
     iters = tables.iterations_table(records)
@@ -213,6 +224,21 @@ def write_report(out: Path, with_animation: bool = True) -> Path:
         ("failures", fails),
     ):
         atomic_write(out / f"summary_{name}.csv", t.to_csv(index=False).encode())
+    return {
+        "df": df,
+        "stages": stages,
+        "iters": iters,
+        "by_solver": by_solver,
+        "fails": fails,
+        "by_sched": by_sched,
+        "by_tr": by_tr,
+        "by_sc": by_sc,
+    }
+
+
+def _write_figures(out: Path, records: list[dict], data: dict, with_animation: bool):
+    """The report's figures under ``out/figures``: (file, caption) of each one made, and the scaling slopes."""
+    df, stages, iters = data["df"], data["stages"], data["iters"]
     fig = out / "figures"
     made: list[tuple[str, str]] = []
     # plans of each backend on the seed task: a valid one if it has one (scholtes first), else scholtes
@@ -270,6 +296,13 @@ def write_report(out: Path, with_animation: bool = True) -> Path:
 
     if _write_png(fig / "sparsity.png", figures.sparsity(load_scenario("seed"))):
         made.append(("sparsity.png", "Constraint-Jacobian sparsity: direct transcription vs single shooting."))
+    return made, slopes
+
+
+def _report_lines(out: Path, study: dict, records: list[dict], data: dict, made, slopes) -> list[str]:
+    """The lines of ``REPORT.md``."""
+    df, fails = data["df"], data["fails"]
+    by_solver, by_sched, by_tr, by_sc = data["by_solver"], data["by_sched"], data["by_tr"], data["by_sc"]
     execution_lines = _execution(out, study, records)
     # ------------------------------------------------------------ REPORT.md
     env = next((r.get("environment") for r in records if r.get("environment")), {}) or {}
@@ -348,6 +381,4 @@ def write_report(out: Path, with_animation: bool = True) -> Path:
             ]
         ),
     ]
-    rep = out / "REPORT.md"
-    atomic_write(rep, ("\n".join(lines) + "\n").encode())
-    return rep
+    return lines

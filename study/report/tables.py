@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from study import failures
+from study.verdict import failures
 
 SGM_SHIFT = 1.0  # s
 

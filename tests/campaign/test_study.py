@@ -16,7 +16,7 @@ import pytest
 
 import solvers
 from solvers.base import BackendInfo
-from study import runner
+from study.campaign import runner
 from study.campaign.config import StudyConfigError, expand, load_config, parse_config
 from study.report import tables
 
