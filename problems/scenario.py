@@ -216,6 +216,69 @@ def _points(raw: Any, where: str, min_count: int) -> tuple[tuple[float, float], 
 
 def validate(raw: dict[str, Any], source: str = "") -> Scenario:
     """Check a raw scenario mapping against the schema and resolve its defaults."""
+    _check_tables(raw)
+    name = _name(raw, source)
+    vertices, mass, inertia, support, loads = _slider(raw["slider"])
+    v = np.array(vertices)
+    fr = raw["friction"]
+    mu_t = _num(fr["table"], "friction.table", within=FRICTION_RANGE)
+    mu_p = _num(fr["pusher"], "friction.pusher", within=FRICTION_RANGE)
+    p = raw["pusher"]
+    pusher_start = _vec(p["start"], "pusher.start", 2)
+    u_max = _num(p["u_max"], "pusher.u_max", within=U_MAX_RANGE, unit="m/s^2")
+    t = raw["task"]
+    start = _vec(t["start"], "task.start", 3)
+    goal = _vec(t["goal"], "task.goal", 3)
+    tol = _vec(t["goal_tolerance"], "task.goal_tolerance", 3, nonneg=True)
+    rest = t.get("rest_at_goal", True)
+    if not isinstance(rest, bool):
+        raise ScenarioError(f"task.rest_at_goal: expected true or false, got {rest!r}")
+    horizon = _num(t["horizon"], "task.horizon", within=HORIZON_RANGE, unit="s")
+    knots = t["knots"]
+    if isinstance(knots, bool) or not isinstance(knots, int):
+        raise ScenarioError(f"task.knots: expected an integer, got {knots!r}")
+    if not 2 <= knots <= MAX_KNOTS:
+        raise ScenarioError(f"task.knots: must be between 2 and {MAX_KNOTS}, got {knots}")
+    c = raw["cost"]
+    q = _vec(c["Q"], "cost.Q", 3, nonneg=True)
+    rr = _vec(c["R"], "cost.R", 2, nonneg=True)
+
+    sp = np.array(pusher_start)
+    rel = geo.rot(start[2]).T @ (sp - np.array(start[:2]))
+    if geo.point_polygon_signed_distance(rel, v) < 0:
+        raise ScenarioError("pusher.start: the pusher starts inside the slider; move it outside the polygon")
+    _reachable(vertices, pusher_start, start, goal, u_max, horizon, mu_t)
+    desc = raw.get("description", "")
+    if not isinstance(desc, str):
+        raise ScenarioError("description: expected a string")
+    return Scenario(
+        name=name,
+        description=desc,
+        vertices=vertices,
+        mass=mass,
+        inertia=inertia,
+        support_points=support,
+        support_loads=loads,
+        mu_table=mu_t,
+        mu_pusher=mu_p,
+        pusher_start=pusher_start,  # type: ignore[arg-type]
+        u_max=u_max,
+        start=start,  # type: ignore[arg-type]
+        goal=goal,  # type: ignore[arg-type]
+        goal_tolerance=tol,  # type: ignore[arg-type]
+        rest_at_goal=rest,
+        horizon=horizon,
+        knots=knots,
+        Q=q,  # type: ignore[arg-type]
+        R=rr,  # type: ignore[arg-type]
+        source=source,
+    )
+
+
+
+
+def _check_tables(raw: dict[str, Any]) -> None:
+    """Every table and key known, every required one present."""
     for key, value in raw.items():
         if key not in _SCHEMA:
             raise ScenarioError(f"unknown key {key!r}; allowed top-level keys: {', '.join(_SCHEMA)}")
@@ -234,13 +297,23 @@ def validate(raw: dict[str, Any], source: str = "") -> Scenario:
         for k, required in sub.items():
             if required and k not in raw[key]:
                 raise ScenarioError(f"missing {key}.{k}")
+
+
+def _name(raw: dict[str, Any], source: str) -> str:
+    """The scenario's name (default: the file's stem), a plain name that can name a folder."""
     name = raw.get("name", Path(source).stem if source else "")
     if not isinstance(name, str) or not NAME_PATTERN.fullmatch(name):
         raise ScenarioError(
             f"name: {name!r} is not a plain name; use letters, digits, '_', '-' and '.' (it names output folders)"
         )
 
-    s = raw["slider"]
+    return name
+
+
+def _slider(s: dict[str, Any]):
+    """(vertices, mass, inertia, support points, support loads) of a ``[slider]`` table, checked:
+    a strictly convex counter-clockwise polygon about its centre of mass, supports inside it,
+    loads that balance the weight with the centre of pressure at the centre of mass."""
     vertices = _points(s["vertices"], "slider.vertices", 3)
     if len(vertices) > MAX_POINTS:
         raise ScenarioError(f"slider.vertices: at most {MAX_POINTS} vertices, got {len(vertices)}")
@@ -296,59 +369,7 @@ def validate(raw: dict[str, Any], source: str = "") -> Scenario:
         except ValueError as exc:
             raise ScenarioError(f"slider.support_points: {exc}") from None
 
-    fr = raw["friction"]
-    mu_t = _num(fr["table"], "friction.table", within=FRICTION_RANGE)
-    mu_p = _num(fr["pusher"], "friction.pusher", within=FRICTION_RANGE)
-    p = raw["pusher"]
-    pusher_start = _vec(p["start"], "pusher.start", 2)
-    u_max = _num(p["u_max"], "pusher.u_max", within=U_MAX_RANGE, unit="m/s^2")
-    t = raw["task"]
-    start = _vec(t["start"], "task.start", 3)
-    goal = _vec(t["goal"], "task.goal", 3)
-    tol = _vec(t["goal_tolerance"], "task.goal_tolerance", 3, nonneg=True)
-    rest = t.get("rest_at_goal", True)
-    if not isinstance(rest, bool):
-        raise ScenarioError(f"task.rest_at_goal: expected true or false, got {rest!r}")
-    horizon = _num(t["horizon"], "task.horizon", within=HORIZON_RANGE, unit="s")
-    knots = t["knots"]
-    if isinstance(knots, bool) or not isinstance(knots, int):
-        raise ScenarioError(f"task.knots: expected an integer, got {knots!r}")
-    if not 2 <= knots <= MAX_KNOTS:
-        raise ScenarioError(f"task.knots: must be between 2 and {MAX_KNOTS}, got {knots}")
-    c = raw["cost"]
-    q = _vec(c["Q"], "cost.Q", 3, nonneg=True)
-    rr = _vec(c["R"], "cost.R", 2, nonneg=True)
-
-    sp = np.array(pusher_start)
-    rel = geo.rot(start[2]).T @ (sp - np.array(start[:2]))
-    if geo.point_polygon_signed_distance(rel, v) < 0:
-        raise ScenarioError("pusher.start: the pusher starts inside the slider; move it outside the polygon")
-    _reachable(vertices, pusher_start, start, goal, u_max, horizon, mu_t)
-    desc = raw.get("description", "")
-    if not isinstance(desc, str):
-        raise ScenarioError("description: expected a string")
-    return Scenario(
-        name=name,
-        description=desc,
-        vertices=vertices,
-        mass=mass,
-        inertia=inertia,
-        support_points=support,
-        support_loads=loads,
-        mu_table=mu_t,
-        mu_pusher=mu_p,
-        pusher_start=pusher_start,  # type: ignore[arg-type]
-        u_max=u_max,
-        start=start,  # type: ignore[arg-type]
-        goal=goal,  # type: ignore[arg-type]
-        goal_tolerance=tol,  # type: ignore[arg-type]
-        rest_at_goal=rest,
-        horizon=horizon,
-        knots=knots,
-        Q=q,  # type: ignore[arg-type]
-        R=rr,  # type: ignore[arg-type]
-        source=source,
-    )
+    return vertices, mass, inertia, support, loads
 
 
 def _reachable(vertices, pusher_start, start, goal, u_max: float, horizon: float, mu_t: float) -> None:

@@ -73,6 +73,38 @@ def check_options(options: Mapping[str, Any]) -> None:
     check_keys(options, COMMON_OPTIONS | set(DEFAULTS), "slsqp")
 
 
+def _constraints(nlp: NLP, p: np.ndarray, cache: dict[str, Any], exact: bool) -> list[dict[str, Any]]:
+    """scipy's constraint dicts of the NLP's rows (equalities, then one-sided inequalities), with
+    the exact Jacobian when ``exact``; g and its Jacobian are evaluated once per point (``cache``,
+    whose ``g_of`` is the cached g)."""
+    F = nlp.functions
+    eq, rows, sign, bound = constraint_rows(nlp.lbg, nlp.ubg)
+
+    def g(x):
+        if cache.get("gx") is None or not np.array_equal(cache["gx"], x):
+            cache["gx"], cache["g"] = x.copy(), F.constraints(x, p)
+        return cache["g"]
+
+    def jac(x):
+        if cache.get("jx") is None or not np.array_equal(cache["jx"], x):
+            cache["jx"], cache["j"] = x.copy(), F.jacobian(x, p).toarray()
+        return cache["j"]
+
+    cons = []
+    if eq.size:
+        c = {"type": "eq", "fun": lambda x: g(x)[eq] - nlp.lbg[eq]}
+        if exact:
+            c["jac"] = lambda x: jac(x)[eq]
+        cons.append(c)
+    if rows.size:
+        c = {"type": "ineq", "fun": lambda x: sign * (g(x)[rows] - bound)}
+        if exact:
+            c["jac"] = lambda x: sign[:, None] * jac(x)[rows]
+        cons.append(c)
+    cache["g_of"] = g
+    return cons
+
+
 def solve(
     nlp: NLP,
     x0: np.ndarray,
@@ -100,30 +132,9 @@ def solve(
     t0 = time.perf_counter()
     F = nlp.functions
     build = time.perf_counter() - t0
-    eq, rows, sign, bound = constraint_rows(nlp.lbg, nlp.ubg)
     cache: dict[str, Any] = {}
-
-    def g(x):
-        if cache.get("gx") is None or not np.array_equal(cache["gx"], x):
-            cache["gx"], cache["g"] = x.copy(), F.constraints(x, p)
-        return cache["g"]
-
-    def jac(x):
-        if cache.get("jx") is None or not np.array_equal(cache["jx"], x):
-            cache["jx"], cache["j"] = x.copy(), F.jacobian(x, p).toarray()
-        return cache["j"]
-
-    cons = []
-    if eq.size:
-        c = {"type": "eq", "fun": lambda x: g(x)[eq] - nlp.lbg[eq]}
-        if exact:
-            c["jac"] = lambda x: jac(x)[eq]
-        cons.append(c)
-    if rows.size:
-        c = {"type": "ineq", "fun": lambda x: sign * (g(x)[rows] - bound)}
-        if exact:
-            c["jac"] = lambda x: sign[:, None] * jac(x)[rows]
-        cons.append(c)
+    cons = _constraints(nlp, p, cache, exact)
+    g = cache["g_of"]
     trace: list[dict[str, float]] = []
     deadline = time.process_time() + float(opts["max_cpu_time"])  # CPU s of this process
 

@@ -106,6 +106,23 @@ def check_options(options: Mapping[str, Any]) -> None:
     check_keys({k: v for k, v in options.items() if " " not in k}, COMMON_OPTIONS | set(DEFAULTS), "snopt")
 
 
+def _set_options(prog, solver, opts: dict[str, Any], n: int, m: int, nnz: int):
+    """SNOPT's options on ``prog``: the workspace its sizes need (unless given), and its print
+    file in a temporary folder (so that SNOPT writes nothing to the working directory) with the
+    quiet print levels. Returns (the folder, the print file)."""
+    rw, iw = workspace(n, m, nnz)
+    given = {_NAMES.get(k, k) for k in opts}
+    sizes = {"Total real workspace": rw, "Total integer workspace": iw}
+    opts |= {k: v for k, v in sizes.items() if k not in given}
+    folder = tempfile.TemporaryDirectory(prefix="pushstudy-snopt-")  # SNOPT's files go here, never to the cwd
+    print_file = Path(folder.name) / "snopt.out"
+    if "Print file" not in given:
+        opts |= {"Print file": str(print_file)} | {k: 0 for k in _QUIET if k not in given}
+    for key, value in opts.items():
+        prog.SetSolverOption(solver.solver_id(), _NAMES.get(key, key), value)
+    return folder, print_file
+
+
 def solve(
     nlp: NLP,
     x0: np.ndarray,
@@ -166,17 +183,7 @@ def solve(
     solver = SnoptSolver()
     if not solver.available():
         return SolverResult("skipped", "SNOPT not available in this Drake build", np.asarray(x0, float), np.nan, 0, 0.0)
-    nnz = int(F.jac_pattern.nnz()) if m else 0
-    rw, iw = workspace(n, m, nnz)
-    given = {_NAMES.get(k, k) for k in opts}
-    sizes = {"Total real workspace": rw, "Total integer workspace": iw}
-    opts |= {k: v for k, v in sizes.items() if k not in given}
-    folder = tempfile.TemporaryDirectory(prefix="pushstudy-snopt-")  # SNOPT's files go here, never to the cwd
-    print_file = Path(folder.name) / "snopt.out"
-    if "Print file" not in given:
-        opts |= {"Print file": str(print_file)} | {k: 0 for k in _QUIET if k not in given}
-    for key, value in opts.items():
-        prog.SetSolverOption(solver.solver_id(), _NAMES.get(key, key), value)
+    folder, print_file = _set_options(prog, solver, opts, n, m, int(F.jac_pattern.nnz()) if m else 0)
     build = time.perf_counter() - t0
     t1 = time.perf_counter()
     deadline[0] = time.process_time() + float(opts["max_cpu_time"])
