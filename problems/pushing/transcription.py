@@ -205,9 +205,27 @@ def build(
     ``"stages"`` (Euler with ``substitute_next_state``) stage after stage, x_n then step n's
     other variables, rows ``dynamics_n`` then step n's other rows (:mod:`problems.stages`,
     FATROP's form)."""
+    smoothing = DEFAULT_SMOOTHING.get(transcription, "sqrt") if smoothing is None else smoothing
+    _check_options(transcription, friction, speed_smoothing, smoothing, euler_contact, substitute_next_state, layout)
+    if mesh is not None:
+        knots = len(_checked_mesh(mesh, scenario, transcription))
+    if knots is not None:
+        scenario = scenario.with_(knots=int(knots))
+    t = _Transcription(scenario, transcription, friction, speed_smoothing, smoothing, mesh, euler_contact)
+    t.variables()
+    if transcription == "collocation":
+        t.collocation_dynamics()
+    else:
+        t.euler_dynamics(substitute_next_state)
+    mpcc = t.mpcc(t.objective(), substitute_next_state)
+    mpcc.x0 = initial_guess(mpcc, t.model, overrides=guess)
+    return mpcc if layout == "blocks" else _stage_ordered(mpcc)
+
+
+def _check_options(transcription, friction, speed_smoothing, smoothing, euler_contact, substitute_next_state, layout):
+    """A ``ValueError`` naming the first of :func:`build`'s options that is out of its set."""
     if not speed_smoothing > 0:
         raise ValueError(f"speed_smoothing: must be > 0 m/s, got {speed_smoothing!r}")
-    smoothing = DEFAULT_SMOOTHING.get(transcription, "sqrt") if smoothing is None else smoothing
     if smoothing not in SMOOTHINGS:
         raise ValueError(f"smoothing: {smoothing!r} is not one of {SMOOTHINGS}")
     if transcription not in TRANSCRIPTIONS:
@@ -231,52 +249,75 @@ def build(
             "layout: 'stages' needs substitute_next_state=True; otherwise step n's friction and "
             "contact rows involve the variable x_{n+1}, which is not a stage form"
         )
-    if mesh is not None:
-        hs = np.asarray(mesh, float).ravel()
-        if not colloc:
-            raise ValueError("mesh: a mesh of unequal intervals is for transcription='collocation' only")
-        if len(hs) < 2 or not np.all(np.isfinite(hs)) or np.any(hs <= 0):
-            raise ValueError(f"mesh: needs >= 2 positive finite interval lengths (s), got {hs.tolist()}")
-        if not np.isclose(hs.sum(), scenario.horizon, rtol=1e-9, atol=1e-12):
-            raise ValueError(f"mesh: the intervals sum to {hs.sum()} s, not the horizon {scenario.horizon} s")
-        knots = len(hs)
-    if knots is not None:
-        scenario = scenario.with_(knots=int(knots))
-    model = SliderModel(scenario)
-    N, M, S, h = scenario.knots, model.M, model.S, scenario.dt
-    hs = np.full(N, h) if mesh is None else hs  # interval lengths h_n (s); h is their mean
-    n_force = N + 1 if colloc else N  # knots carrying contact forces
-    n_fric = 2 * N + 1 if colloc else N  # points carrying friction variables
-    n_cp = 2 * N + 1 if colloc else N  # contact points (complementarity)
-    n_np = 2 * N + 1 if colloc else N + 1  # non-penetration points
+
+
+def _checked_mesh(mesh, scenario: Scenario, transcription: str) -> np.ndarray:
+    """The interval lengths h_n (s) of a collocation mesh, checked against the horizon."""
+    hs = np.asarray(mesh, float).ravel()
+    if transcription != "collocation":
+        raise ValueError("mesh: a mesh of unequal intervals is for transcription='collocation' only")
+    if len(hs) < 2 or not np.all(np.isfinite(hs)) or np.any(hs <= 0):
+        raise ValueError(f"mesh: needs >= 2 positive finite interval lengths (s), got {hs.tolist()}")
+    if not np.isclose(hs.sum(), scenario.horizon, rtol=1e-9, atol=1e-12):
+        raise ValueError(f"mesh: the intervals sum to {hs.sum()} s, not the horizon {scenario.horizon} s")
+    return hs
+
+
+class _Transcription:
+    """The MPCC of one scenario, section by section (the module docstring's equations): the
+    variables, the contact rows and pairs at a point, non-penetration, the table friction's link
+    rows, the dynamics of either transcription and the cost. Rows and pairs are appended in the
+    order the sections are called."""
+
+    def __init__(self, scenario, transcription, friction, speed_smoothing, smoothing, mesh, euler_contact) -> None:
+        self.scenario, self.transcription, self.friction = scenario, transcription, friction
+        self.speed_smoothing, self.smoothing, self.euler_contact = speed_smoothing, smoothing, euler_contact
+        self.colloc = colloc = transcription == "collocation"
+        self.model = SliderModel(scenario)
+        N, self.M, self.S, self.h = scenario.knots, self.model.M, self.model.S, scenario.dt
+        self.N = N
+        self.hs = np.full(N, self.h) if mesh is None else np.asarray(mesh, float).ravel()  # h_n (s); h is their mean
+        self.n_force = N + 1 if colloc else N  # knots carrying contact forces
+        self.n_fric = 2 * N + 1 if colloc else N  # points carrying friction variables
+        self.n_cp = 2 * N + 1 if colloc else N  # contact points (complementarity)
+        self.n_np = 2 * N + 1 if colloc else N + 1  # non-penetration points
+        self.C = _Constraints()
 
     # ------------------------------------------------------------------ variables
-    V = VariableLayout()
-    X = V.add("X", N + 1, 10)
-    XC = V.add("XC", N, 10) if colloc else None  # Hermite-Simpson midpoint states (separated form)
-    U = V.add("U", N + 1 if colloc else N, 2, -scenario.u_max, scenario.u_max)
-    UC = V.add("UC", N, 2, -scenario.u_max, scenario.u_max) if colloc else None  # midpoint controls
-    LAM = V.add("lam", n_force, M, 0.0, np.inf)
-    FT = V.add("ft", n_force, M)
-    reach, slip_max = workspace_bounds(scenario)
-    GAP = V.add("gap", n_cp, M, 0.0, reach)
-    SLIP = V.add("slip", n_cp, M, 0.0, slip_max)
-    W = V.add("w", n_np, M, 0.0, 1.0)
-    DIR = V.add("fdir", n_fric, 2 * S, -1.0, 1.0)
-    SPD = V.add("speed", n_fric, S, 0.0, np.inf)
-    x_start = np.r_[scenario.start, scenario.pusher_start, np.zeros(5)]
-    V.bound("X", (0, slice(None)), x_start, x_start)
-    goal, tol = np.asarray(scenario.goal), np.asarray(scenario.goal_tolerance)
-    V.bound("X", (N, slice(0, 3)), goal - tol, goal + tol)
-    if scenario.rest_at_goal:
-        V.bound("X", (N, slice(5, 8)), 0.0, 0.0)
+    def variables(self) -> None:
+        """The blocks of x with their bounds: states (and midpoint states and controls with
+        collocation), controls, forces, contact slacks, simplex weights, friction directions and
+        speeds; the start fixed, the goal box, rest at the goal."""
+        sc, N, M, S = self.scenario, self.N, self.M, self.S
+        colloc = self.colloc
+        self.V = V = VariableLayout()
+        self.X = V.add("X", N + 1, 10)
+        self.XC = V.add("XC", N, 10) if colloc else None  # Hermite-Simpson midpoint states (separated form)
+        self.U = V.add("U", N + 1 if colloc else N, 2, -sc.u_max, sc.u_max)
+        self.UC = V.add("UC", N, 2, -sc.u_max, sc.u_max) if colloc else None  # midpoint controls
+        self.LAM = V.add("lam", self.n_force, M, 0.0, np.inf)
+        self.FT = V.add("ft", self.n_force, M)
+        reach, slip_max = workspace_bounds(sc)
+        self.GAP = V.add("gap", self.n_cp, M, 0.0, reach)
+        self.SLIP = V.add("slip", self.n_cp, M, 0.0, slip_max)
+        self.W = V.add("w", self.n_np, M, 0.0, 1.0)
+        self.DIR = V.add("fdir", self.n_fric, 2 * S, -1.0, 1.0)
+        self.SPD = V.add("speed", self.n_fric, S, 0.0, np.inf)
+        x_start = np.r_[sc.start, sc.pusher_start, np.zeros(5)]
+        V.bound("X", (0, slice(None)), x_start, x_start)
+        self.goal, tol = np.asarray(sc.goal), np.asarray(sc.goal_tolerance)
+        V.bound("X", (N, slice(0, 3)), self.goal - tol, self.goal + tol)
+        if sc.rest_at_goal:
+            V.bound("X", (N, slice(5, 8)), 0.0, 0.0)
+        self.xs = [self.X[n, :].T for n in range(N + 1)]
 
-    C = _Constraints()
-    xs = [X[n, :].T for n in range(N + 1)]
-
-    def contact(c: int, x: ca.SX, lam: ca.SX, ft: ca.SX, pair_with: tuple[ca.SX, ...] | None = None) -> None:
+    # ------------------------------------------------------------------ contact, non-penetration
+    def contact(self, c: int, x: ca.SX, lam: ca.SX, ft: ca.SX, pair_with: tuple[ca.SX, ...] | None = None) -> None:
+        """Contact point c at state x: gap >= |d_k|, gap >= |c_k| - L_k/2, slip >= h |w_k|, the
+        cone, and lambda perp gap, lambda perp slip."""
+        model, C, h = self.model, self.C, self.h
         d, cc, w = model.side_coordinates(x)
-        gap, slip = GAP[c, :].T, SLIP[c, :].T
+        gap, slip = self.GAP[c, :].T, self.SLIP[c, :].T
         C.tag = f"contact[{c}]"
         C.geq(gap - d)
         C.geq(gap + d)
@@ -292,85 +333,98 @@ def build(
             C.pair(lam_i, gap, f"contact[{c}]")
             C.pair(lam_i, slip, f"noslip[{c}]")
 
-    def outside(j: int, x: ca.SX) -> None:
-        d, _, _ = model.side_coordinates(x)
+    def outside(self, j: int, x: ca.SX) -> None:
+        """Non-penetration at point j: simplex weights w >= 0, sum w = 1, sum w_k d_k >= 0."""
+        d, _, _ = self.model.side_coordinates(x)
+        C, W = self.C, self.W
         C.tag = f"outside[{j}]"
         C.geq(ca.dot(W[j, :].T, d))
         C.eq(ca.sum1(W[j, :].T) - 1.0)
 
-    def directions(j: int) -> ca.SX:
+    # ------------------------------------------------------------------ table friction
+    def directions(self, j: int) -> ca.SX:
         """The friction direction variables d_i of point j, an S x 2 matrix (world frame)."""
-        return ca.reshape(DIR[j, :], 2, S).T
+        return ca.reshape(self.DIR[j, :], 2, self.S).T
 
-    def friction_link(j: int, x: ca.SX, fdir: ca.SX, at_rest: bool = False) -> None:
+    def friction_link(self, j: int, x: ca.SX, fdir: ca.SX, at_rest: bool = False) -> None:
+        """v_i = d_i s_i with s_i = |v_i|_delta (seed) or s_i perp 1 - |d_i|^2 (complementarity)."""
+        C, S, model = self.C, self.S, self.model
         C.tag = f"friction[{j}]"
         if at_rest:  # velocity fixed to 0 by the task: static friction anywhere in the disk
-            V.bound("speed", (j, slice(None)), 0.0, 0.0)
+            self.V.bound("speed", (j, slice(None)), 0.0, 0.0)
             for i in range(S):
                 C.add(ca.sumsqr(fdir[i, :]), -np.inf, 1.0)
             return
         for i, vi in enumerate(model.support_velocities(x)):
-            di, si = fdir[i, :].T, SPD[j, i]
+            di, si = fdir[i, :].T, self.SPD[j, i]
             C.eq(vi - di * si)
-            if friction == "seed":
-                if smoothing == "sqrt":  # |d_i| < 1 strictly: the implied row is never active, kept
+            if self.friction == "seed":
+                if self.smoothing == "sqrt":  # |d_i| < 1 strictly: the implied row is never active, kept
                     C.add(ca.sumsqr(di), -np.inf, 1.0)
-                C.eq(si - smoothed_speed(ca.sumsqr(vi), speed_smoothing, smoothing))
+                C.eq(si - smoothed_speed(ca.sumsqr(vi), self.speed_smoothing, self.smoothing))
             else:
                 C.pair(si, 1.0 - ca.sumsqr(di), f"friction[{j},{i}]")
 
     # ------------------------------------------------------------------ dynamics
-    if not colloc:
+    def euler_dynamics(self, substitute_next_state: bool) -> None:
+        """Explicit Euler with friction implicit in velocity, step n's force at x_{n+1} (or x_n)."""
+        N, h, model, C, xs = self.N, self.h, self.model, self.C, self.xs
+        U, LAM, FT = self.U, self.LAM, self.FT
+        end = self.euler_contact == "end"
         for n in range(N):
-            xn, fdir = xs[n], directions(n)
-            at_rest = n == N - 1 and scenario.rest_at_goal
+            xn, fdir = xs[n], self.directions(n)
+            at_rest = n == N - 1 and self.scenario.rest_at_goal
             if not substitute_next_state:
                 xn1 = xs[n + 1]
                 # friction of step n opposes v_{n+1}
-                friction_link(n, xn1, fdir, at_rest=at_rest)
+                self.friction_link(n, xn1, fdir, at_rest=at_rest)
                 # the contact force of step n acts at x_{n+1} (or x_n) and meets its contact rows
                 # there; the friction's lever arms are at q_{n+1}
-                xf = xn1 if euler_contact == "end" else xn
+                xf = xn1 if end else xn
                 a = model.acceleration(xf, U[n, :].T, LAM[n, :].T, FT[n, :].T, fdir, x_fric=xn1)
                 C.tag = f"dynamics[{n}]"
                 C.eq(xn1[0:5] - (xn[0:5] + h * xn[5:10]))
                 C.eq(xn1[5:10] - (xn[5:10] + h * a))
-                contact(n, xf, LAM[n, :].T, FT[n, :].T)
+                self.contact(n, xf, LAM[n, :].T, FT[n, :].T)
                 continue
             # the same rows written at x_{n+1} = F(x_n, u_n, forces_n) instead of the variable
             # x_{n+1}: every row of step n but its dynamics then involves stage n's variables only
             q_next = xn[0:5] + h * xn[5:10]
             x_pos = ca.vertcat(q_next, xn[5:10])  # the positions of x_{n+1} (the acceleration uses positions only)
-            xf = x_pos if euler_contact == "end" else xn
+            xf = x_pos if end else xn
             a = model.acceleration(xf, U[n, :].T, LAM[n, :].T, FT[n, :].T, fdir, x_fric=x_pos)
             x_next = ca.vertcat(q_next, xn[5:10] + h * a)
             C.tag = f"dynamics[{n}]"
             C.eq(xs[n + 1] - x_next)
-            friction_link(n, x_next, fdir, at_rest=at_rest)
-            contact(n, x_next if euler_contact == "end" else xn, LAM[n, :].T, FT[n, :].T)
+            self.friction_link(n, x_next, fdir, at_rest=at_rest)
+            self.contact(n, x_next if end else xn, LAM[n, :].T, FT[n, :].T)
         for n in range(N + 1):
-            outside(n, xs[n])
-    else:
+            self.outside(n, xs[n])
+
+    def collocation_dynamics(self) -> None:
+        """Hermite-Simpson, separated form, with a midpoint control of its own."""
+        N, C, xs, hs = self.N, self.C, self.xs, self.hs
+        XC, U, UC, LAM, FT = self.XC, self.U, self.UC, self.LAM, self.FT
         # friction directions at every knot and midpoint; at a rest knot (velocity fixed to
         # zero) the friction is that of the adjacent motion, tied to the neighbouring
         # midpoint's velocity (the one-sided limit), so it cannot push a slider at rest.
         pts = [xs[j // 2] if j % 2 == 0 else XC[j // 2, :].T for j in range(2 * N + 1)]
-        rest_knots = {0} | ({2 * N} if scenario.rest_at_goal else set())
-        fdirs = {j: directions(j) for j in range(2 * N + 1) if j not in rest_knots}
+        rest_knots = {0} | ({2 * N} if self.scenario.rest_at_goal else set())
+        fdirs = {j: self.directions(j) for j in range(2 * N + 1) if j not in rest_knots}
         for j, fdir in fdirs.items():
-            friction_link(j, pts[j], fdir)
+            self.friction_link(j, pts[j], fdir)
         for j in rest_knots:
-            V.bound("fdir", (j, slice(None)), 0.0, 0.0)  # unused: fixed
-            V.bound("speed", (j, slice(None)), 0.0, 0.0)
+            self.V.bound("fdir", (j, slice(None)), 0.0, 0.0)  # unused: fixed
+            self.V.bound("speed", (j, slice(None)), 0.0, 0.0)
             fdirs[j] = fdirs[1 if j == 0 else 2 * N - 1]
 
         def f_at(j: int, x: ca.SX, u: ca.SX, lam: ca.SX, ft: ca.SX) -> ca.SX:
-            return model.state_derivative(x, u, lam, ft, fdirs[j])
+            return self.model.state_derivative(x, u, lam, ft, fdirs[j])
 
         fk = [f_at(2 * n, xs[n], U[n, :].T, LAM[n, :].T, FT[n, :].T) for n in range(N + 1)]
         for n in range(N + 1):
-            contact(2 * n, xs[n], LAM[n, :].T, FT[n, :].T)
-            outside(2 * n, xs[n])
+            self.contact(2 * n, xs[n], LAM[n, :].T, FT[n, :].T)
+            self.outside(2 * n, xs[n])
         for n in range(N):
             xc = XC[n, :].T
             C.tag = f"collocation[{n}]"
@@ -380,20 +434,23 @@ def build(
             uc = UC[n, :].T
             xdot_c = hermite_midpoint_slope(xs[n], xs[n + 1], fk[n], fk[n + 1], hs[n])
             C.eq(xdot_c - f_at(2 * n + 1, xc, uc, lam_c, ft_c))
-            contact(2 * n + 1, xc, lam_c, ft_c, pair_with=(LAM[n, :].T, LAM[n + 1, :].T))
-            outside(2 * n + 1, xc)
+            self.contact(2 * n + 1, xc, lam_c, ft_c, pair_with=(LAM[n, :].T, LAM[n + 1, :].T))
+            self.outside(2 * n + 1, xc)
 
     # ------------------------------------------------------------------ objective
-    Q, R = np.diag(scenario.Q), np.diag(scenario.R)
-    err = [xs[n][0:3] - goal for n in range(N + 1)]
-    if not colloc:
-        f = sum(h * (ca.bilin(Q, err[n]) + ca.bilin(R, U[n, :].T)) for n in range(N)) + ca.bilin(Q, err[N])
-    else:  # Simpson's rule on the running cost, with the midpoint states and controls
+    def objective(self) -> ca.SX:
+        """sum (e'Q e + u'R u) h + e_N'Q e_N; collocation by Simpson's rule with the midpoints."""
+        sc, N, h, hs, xs, goal = self.scenario, self.N, self.h, self.hs, self.xs, self.goal
+        U, XC, UC = self.U, self.XC, self.UC
+        Q, R = np.diag(sc.Q), np.diag(sc.R)
+        err = [xs[n][0:3] - goal for n in range(N + 1)]
+        if not self.colloc:
+            return sum(h * (ca.bilin(Q, err[n]) + ca.bilin(R, U[n, :].T)) for n in range(N)) + ca.bilin(Q, err[N])
 
         def running(e, u):
             return ca.bilin(Q, e) + ca.bilin(R, u)
 
-        f = sum(
+        return sum(
             hs[n]
             / 6
             * (
@@ -404,40 +461,42 @@ def build(
             for n in range(N)
         ) + ca.bilin(Q, err[N])
 
-    mpcc = MPCC(
-        x=V.x,
-        f=f,
-        g=ca.vertcat(*C.g),
-        lbg=np.array(C.lb),
-        ubg=np.array(C.ub),
-        lbx=V.lbx,
-        ubx=V.ubx,
-        x0=V.x0,
-        G=ca.vertcat(*C.G),
-        H=ca.vertcat(*C.H),
-        pair_labels=C.labels,
-        name=f"{scenario.name}/{transcription}/{friction}/N{N}",
-        blocks=V.blocks,
-        meta={
-            "kind": "pushing",
-            "scenario": scenario,
-            "transcription": transcription,
-            "friction": friction,
-            "knots": N,
-            "dt": h,
-            "mesh": hs,
-            "times": np.r_[0.0, np.cumsum(hs)],
-            "force_interpolation": "quadratic" if colloc else "previous",
-            "euler_contact": None if colloc else euler_contact,
-            "speed_smoothing": speed_smoothing,
-            "smoothing": smoothing if friction == "seed" else None,
-            "row_labels": C.rows,
-            "layout": "blocks",
-            "substitute_next_state": substitute_next_state,
-        },
-    )
-    mpcc.x0 = initial_guess(mpcc, model, overrides=guess)
-    return mpcc if layout == "blocks" else _stage_ordered(mpcc)
+    # ------------------------------------------------------------------ the MPCC
+    def mpcc(self, f: ca.SX, substitute_next_state: bool) -> MPCC:
+        """The MPCC of the rows and pairs collected, with its meta data."""
+        C, V, sc, colloc = self.C, self.V, self.scenario, self.colloc
+        return MPCC(
+            x=V.x,
+            f=f,
+            g=ca.vertcat(*C.g),
+            lbg=np.array(C.lb),
+            ubg=np.array(C.ub),
+            lbx=V.lbx,
+            ubx=V.ubx,
+            x0=V.x0,
+            G=ca.vertcat(*C.G),
+            H=ca.vertcat(*C.H),
+            pair_labels=C.labels,
+            name=f"{sc.name}/{self.transcription}/{self.friction}/N{self.N}",
+            blocks=V.blocks,
+            meta={
+                "kind": "pushing",
+                "scenario": sc,
+                "transcription": self.transcription,
+                "friction": self.friction,
+                "knots": self.N,
+                "dt": self.h,
+                "mesh": self.hs,
+                "times": np.r_[0.0, np.cumsum(self.hs)],
+                "force_interpolation": "quadratic" if colloc else "previous",
+                "euler_contact": None if colloc else self.euler_contact,
+                "speed_smoothing": self.speed_smoothing,
+                "smoothing": self.smoothing if self.friction == "seed" else None,
+                "row_labels": C.rows,
+                "layout": "blocks",
+                "substitute_next_state": substitute_next_state,
+            },
+        )
 
 
 def _stage_and_state(mpcc: MPCC) -> tuple[np.ndarray, np.ndarray]:
