@@ -53,14 +53,31 @@ def cases(backends: tuple[str, ...] = BACKENDS) -> list[str]:
     return out
 
 
+def _solve():
+    """``study.solve`` of the checkout on ``sys.path`` (an older layout kept it in ``study.api``)."""
+    try:
+        from study.planning.api import solve
+    except ImportError:
+        from study.api import solve
+    return solve
+
+
+def _run():
+    """The schedule runner of the checkout on ``sys.path`` (``study.schedules`` in an older layout)."""
+    try:
+        from study.planning.schedules import run
+    except ImportError:
+        from study.schedules import run
+    return run
+
+
 def run_case(case: str) -> dict:
-    """One case in this process (its row)."""
-    from study.planning.api import solve
+    """One case in this process (its row), with the code of the checkout on ``sys.path``."""
+    solve = _solve()
 
     kind, *args = case.split(":")
     if kind == "warm":
-        from study.planning.schedules import run
-
+        run = _run()
         repeats = int(args[0])
         whole, alone, iters, ok = [], [], [], []
         solve("seed", solver="ipopt", with_fidelity=True)  # builds and caches what it can
@@ -109,8 +126,9 @@ def _child(tree: Path, case: str, limit: float) -> dict:
         f"spec = importlib.util.spec_from_file_location('fastpath_case', {str(Path(__file__).resolve())!r})\n"
         "mod = importlib.util.module_from_spec(spec)\n"
         "spec.loader.exec_module(mod)\n"
-        "from study.campaign.parallel import worker_init\n"
-        "worker_init()\n"
+        "import os\n"
+        "for var in ('OMP_NUM_THREADS', 'OPENBLAS_NUM_THREADS', 'MKL_NUM_THREADS'):\n"
+        "    os.environ[var] = '1'\n"
         f"print('ROW ' + json.dumps(mod.run_case({case!r})))\n"
     )
     try:
