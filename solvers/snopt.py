@@ -106,6 +106,21 @@ def check_options(options: Mapping[str, Any]) -> None:
     check_keys({k: v for k, v in options.items() if " " not in k}, COMMON_OPTIONS | set(DEFAULTS), "snopt")
 
 
+def _timed_out(F, xs: np.ndarray, p: np.ndarray, iterations: int, wall: float, build: float, diagnostics: str):
+    """The result of a solve stopped at the CPU-time limit: the last point SNOPT evaluated."""
+    return SolverResult(
+        status="timeout",
+        raw_status="CPU-time limit (enforced by the adapter)",
+        x=xs,
+        objective=float(F.objective(xs, p)),
+        iterations=iterations,
+        solve_time=wall,
+        build_time=build,
+        evaluations=dict(F.counters),
+        message="stopped at the last point SNOPT evaluated" + (f"; SNOPT: {diagnostics}" if diagnostics else ""),
+    )
+
+
 def _set_options(prog, solver, opts: dict[str, Any], n: int, m: int, nnz: int):
     """SNOPT's options on ``prog``: the workspace its sizes need (unless given), and its print
     file in a temporary folder (so that SNOPT writes nothing to the working directory) with the
@@ -196,18 +211,7 @@ def solve(
     except RuntimeError as exc:
         if _OutOfTime.__name__ not in str(exc):
             raise
-        xs = last["x"]
-        return SolverResult(
-            status="timeout",
-            raw_status="CPU-time limit (enforced by the adapter)",
-            x=xs,
-            objective=float(F.objective(xs, p)),
-            iterations=calls["jac"],
-            solve_time=time.perf_counter() - t1,
-            build_time=build,
-            evaluations=dict(F.counters),
-            message="stopped at the last point SNOPT evaluated" + (f"; SNOPT: {diagnostics}" if diagnostics else ""),
-        )
+        return _timed_out(F, last["x"], p, calls["jac"], time.perf_counter() - t1, build, diagnostics)
     wall = time.perf_counter() - t1
     info = int(res.get_solver_details().info)
     xs = np.asarray(res.GetSolution(x), float)
