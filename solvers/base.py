@@ -106,6 +106,7 @@ class BackendInfo:
     check_options: Callable[[Mapping[str, Any]], None] = _any_options  # raises ValueError naming a bad key
     layout: str = "blocks"  # the transcription layout the backend reads (problems.pushing.transcription)
     schedule: str = "scholtes"  # the relaxation scheme used when none is given (study.planning.schedules)
+    tolerance: str | None = None  # the option that sets its convergence tolerance (a schedule's stage_tol)
 
 
 def failed(message: str, x0: np.ndarray, status: str = "error", raw: str | None = None) -> SolverResult:

@@ -151,8 +151,14 @@ class _Solve:
                 load_scenario(problem), transcription=transcription, friction=friction, knots=knots, **form
             )
             self.config |= {"transcription": transcription, "friction": friction, "knots": mpcc.meta["knots"]}
-            if transcription == "collocation":  # its solves keep the full schedule (COLLOCATION_POLISH_STABLE)
-                self.sch = replace(self.sch, polish_stable=COLLOCATION_POLISH_STABLE)
+            if transcription == "collocation":
+                # collocation solves, their Euler start included, keep the full schedule at the
+                # backend's own tolerance: the Euler plans of the stable-branch polish and of the
+                # looser stage tolerance agree with the full schedule's to that tolerance, but the
+                # collocation solves and refinement that start from them change with such
+                # differences (make bench's fast-path section, 150 CPU s: two of eight faithful
+                # plans lost with the stable polish; rotate 85 s against 42 s with stage_tol)
+                self.sch = replace(self.sch, polish_stable=False, stage_tol=None)
                 self.config["schedule"] = self.sch.to_dict()
         self.t_build = time.perf_counter() - self.t0  # s building the MPCC; the solves report their own set-up
         return mpcc
@@ -191,7 +197,7 @@ class _Solve:
         near = replace(self.from_sigma(EULER_START_SIGMA0), max_recoveries=0)
         tries: list[Try] = [("euler", near, euler_plan(self.sch), EULER_START_SHARE)]
         if self.sch.scheme != EULER_ELASTIC.scheme:
-            elastic = replace(EULER_ELASTIC, polish_stable=self.sch.polish_stable)
+            elastic = replace(EULER_ELASTIC, polish_stable=self.sch.polish_stable, stage_tol=self.sch.stage_tol)
             tries.append(("euler-elastic", near, euler_plan(elastic), EULER_START_SHARE))
         tries.append(("guess", self.sch, None, 1.0))
         self.config["euler_start"] = {"elastic_schedule": EULER_ELASTIC.to_dict(), "sigma0": EULER_START_SIGMA0}
@@ -298,12 +304,6 @@ class _Solve:
 
 
 EULER_ELASTIC = Schedule(scheme="elastic-inf")  # the second Euler plan that may start collocation
-# The stable-branch polish (Schedule.polish_stable) is off in a collocation solve, its Euler start
-# included: the Euler plans it gives agree with the full schedule's to the solver's tolerance, but
-# the collocation solves and refinement that start from them change with such differences, and in
-# make bench's fast-path section (150 CPU s) two of the eight faithful plans of the shipped tasks
-# were lost with it (rectangle, triangle), the others 0.7-1.7 times as fast (docs/decisions.md).
-COLLOCATION_POLISH_STABLE = False
 EULER_START_SIGMA0 = 1e-4  # sigma0 of a collocation solve that starts from the Euler plan
 EULER_START_SHARE = 0.5  # of the time left that the Euler start may take before the default guess is tried
 REFINE_SIGMA0 = 1e-5  # sigma0 of the re-solves: they start from a complementary plan

@@ -42,6 +42,7 @@ from solvers.base import cpu_seconds
 RULES = ("geometric", "superlinear")
 POLISH_MAX_ITER = 1000  # iterations of one polish (docs/relaxation.md)
 STABLE_POLISH_MAX_ITER = 200  # iterations of a polish tried on a stable branch before the schedule ends
+STAGE_TOL = 1e-6  # convergence tolerance of a relaxed stage, for backends that name theirs (docs/relaxation.md)
 
 
 @dataclass(frozen=True)
@@ -59,6 +60,7 @@ class Schedule:
     polish: bool = True
     polish_each_stage: bool = False  # try the polish after every usable stage; stop once it is accepted
     polish_max_iter: int = POLISH_MAX_ITER  # the backend's iteration limit (``max_iter``) in a polish
+    stage_tol: float | None = STAGE_TOL  # the backend's tolerance in the relaxed stages (not the polish); None: its own
     polish_stable: bool = True  # try the polish once two successive usable stages identify the same branch
     stable_polish_max_iter: int = STABLE_POLISH_MAX_ITER  # the iteration limit of such a polish
     feas_tol: float = 1e-6
@@ -70,8 +72,10 @@ class Schedule:
             raise ValueError(f"schedule.scheme: {self.scheme!r} is not one of {', '.join(SCHEMES)}")
         if self.rule not in RULES:
             raise ValueError(f"schedule.rule: {self.rule!r} is not one of {', '.join(RULES)}")
-        for key in ("sigma0", "sigma_min", "comp_tol", "feas_tol"):
+        for key in ("sigma0", "sigma_min", "comp_tol", "feas_tol", "stage_tol"):
             v = getattr(self, key)
+            if key == "stage_tol" and v is None:
+                continue
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise ValueError(f"schedule.{key}: must be a positive number, got {v!r}")
         if not 0 < self.kappa < 1:
@@ -197,6 +201,11 @@ def run(
 
     sch = schedule_from(schedule)
     backend = get_backend(solver)
+    # the relaxed stages need not be solved to the backend's final tolerance: the polish (or the
+    # next stage) is; a tolerance the caller sets is kept
+    stage_options = dict(options or {})
+    if backend.tolerance and sch.stage_tol is not None and backend.tolerance not in stage_options:
+        stage_options[backend.tolerance] = float(sch.stage_tol)
     key = ("relaxed", sch.scheme)
     nlp = mpcc.cache.get(key) or mpcc.cache.setdefault(key, relax(mpcc, sch.scheme))
     n = mpcc.nx
@@ -216,8 +225,9 @@ def run(
                 out.status = "timeout" if last_good is None else out.status
                 break
             options = dict(options or {}) | {"max_cpu_time": left}
+            stage_options["max_cpu_time"] = left
         p = np.r_[mpcc.p_value, sigma]
-        res, stage = _stage(mpcc, nlp, backend, x, p, (lam_x, lam_g), options, (index, kind, sigma), sch.feas_tol)
+        res, stage = _stage(mpcc, nlp, backend, x, p, (lam_x, lam_g), stage_options, (index, kind, sigma), sch.feas_tol)
         out.add(stage, res)
         xb, good = res.x[:n], stage.accepted
         if good or last_good is None:

@@ -254,3 +254,31 @@ def test_polish_gets_only_what_is_left_of_the_time_limit():
         assert len(budgets) == 1 and [s.kind for s in out.stages] == ["relax"]  # no time left: no polish
     finally:
         del solvers.REGISTRY["slow"]
+
+
+def test_relaxed_stages_use_the_schedules_stage_tolerance_and_the_polish_the_backends_own():
+    """A backend that names its tolerance option gets ``stage_tol`` in every relaxed stage; the
+    polish keeps the backend's default, and a tolerance the caller gives is kept everywhere."""
+    from study.planning.schedules import run
+
+    ipopt = solvers.get("ipopt")
+    seen: list[tuple[str, object]] = []
+
+    def recording(nlp, x0, p, **kw):
+        seen.append((nlp.meta.get("scheme", ""), (kw.get("options") or {}).get("tol")))
+        return ipopt.solve(nlp, x0, p, **kw)
+
+    solvers.REGISTRY["recording"] = BackendInfo("recording", recording, "test: records options", True, tolerance="tol")
+    try:
+        mpcc = PROBLEMS["kth3"]()
+        out = run(mpcc, "recording", {"scheme": "scholtes", "stage_tol": 1e-5, "polish_stable": False})
+        relaxed = [tol for scheme, tol in seen if scheme == "scholtes"]
+        polish = [tol for scheme, tol in seen if scheme == "branch"]
+        assert relaxed and all(t == 1e-5 for t in relaxed)
+        assert polish and all(t is None for t in polish)
+        assert classify(mpcc, out.x, out.objective, True) == "solved"
+        seen.clear()
+        run(mpcc, "recording", "scholtes", options={"tol": 1e-9})
+        assert seen and all(t == 1e-9 for _, t in seen)
+    finally:
+        del solvers.REGISTRY["recording"]
