@@ -60,7 +60,7 @@ class Schedule:
     polish: bool = True
     polish_each_stage: bool = False  # try the polish after every usable stage; stop once it is accepted
     polish_max_iter: int = POLISH_MAX_ITER  # the backend's iteration limit (``max_iter``) in a polish
-    stage_tol: float | None = STAGE_TOL  # the backend's tolerance in the relaxed stages (not the polish); None: its own
+    stage_tol: float | None = STAGE_TOL  # the backend's tolerance in relaxed stages a polish follows; None: its own
     polish_stable: bool = True  # try the polish once two successive usable stages identify the same branch
     stable_polish_max_iter: int = STABLE_POLISH_MAX_ITER  # the iteration limit of such a polish
     feas_tol: float = 1e-6
@@ -201,10 +201,12 @@ def run(
 
     sch = schedule_from(schedule)
     backend = get_backend(solver)
-    # the relaxed stages need not be solved to the backend's final tolerance: the polish (or the
-    # next stage) is; a tolerance the caller sets is kept
+    # with a polish to come, the relaxed stages need not be solved to the backend's final
+    # tolerance: the polish is; without one (the exact scheme) they are the answer. A tolerance
+    # the caller sets is kept
     stage_options = dict(options or {})
-    if backend.tolerance and sch.stage_tol is not None and backend.tolerance not in stage_options:
+    loose = sch.stage_tol is not None and sch.polish and mpcc.npairs > 0
+    if backend.tolerance and loose and backend.tolerance not in stage_options:
         stage_options[backend.tolerance] = float(sch.stage_tol)
     key = ("relaxed", sch.scheme)
     nlp = mpcc.cache.get(key) or mpcc.cache.setdefault(key, relax(mpcc, sch.scheme))
