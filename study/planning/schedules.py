@@ -201,13 +201,7 @@ def run(
 
     sch = schedule_from(schedule)
     backend = get_backend(solver)
-    # with a polish to come, the relaxed stages need not be solved to the backend's final
-    # tolerance: the polish is; without one (the exact scheme) they are the answer. A tolerance
-    # the caller sets is kept
-    stage_options = dict(options or {})
-    loose = sch.stage_tol is not None and sch.polish and mpcc.npairs > 0
-    if backend.tolerance and loose and backend.tolerance not in stage_options:
-        stage_options[backend.tolerance] = float(sch.stage_tol)
+    stage_options = _stage_options(backend, sch, mpcc, options)
     key = ("relaxed", sch.scheme)
     nlp = mpcc.cache.get(key) or mpcc.cache.setdefault(key, relax(mpcc, sch.scheme))
     n = mpcc.nx
@@ -273,6 +267,18 @@ def run(
         if left is None or left > 0:  # the polish gets what is left of the time limit, no more
             polish(left)
     return out
+
+
+def _stage_options(backend, sch: Schedule, mpcc: MPCC, options: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The options of a relaxed stage. With a polish to come the stages need not be solved to
+    the backend's final tolerance, the polish is: they get ``stage_tol`` in the backend's
+    tolerance option; without one (the exact scheme) they are the answer. A tolerance the caller
+    sets is kept."""
+    stage_options = dict(options or {})
+    loose = sch.stage_tol is not None and sch.polish and mpcc.npairs > 0
+    if backend.tolerance and loose and backend.tolerance not in stage_options:
+        stage_options[backend.tolerance] = float(sch.stage_tol)
+    return stage_options
 
 
 def _stage(mpcc: MPCC, nlp, backend, x, p, duals, options, where: tuple[int, str, float], feas_tol: float):
