@@ -53,20 +53,29 @@ def cases(backends: tuple[str, ...] = BACKENDS) -> list[str]:
     return out
 
 
+def _layout_has_planning() -> bool:
+    """Whether the checkout on ``sys.path`` has ``study/planning/`` (an older layout kept its
+    modules flat in ``study/``). Decided from its files: an import attempt could be answered by
+    another checkout's editable install."""
+    import study
+
+    return (Path(study.__file__).parent / "planning").is_dir()
+
+
 def _solve():
-    """``study.solve`` of the checkout on ``sys.path`` (an older layout kept it in ``study.api``)."""
-    try:
+    """``study.solve`` of the checkout on ``sys.path``."""
+    if _layout_has_planning():
         from study.planning.api import solve
-    except ImportError:
+    else:
         from study.api import solve
     return solve
 
 
 def _run():
-    """The schedule runner of the checkout on ``sys.path`` (``study.schedules`` in an older layout)."""
-    try:
+    """The schedule runner of the checkout on ``sys.path``."""
+    if _layout_has_planning():
         from study.planning.schedules import run
-    except ImportError:
+    else:
         from study.schedules import run
     return run
 
