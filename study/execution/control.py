@@ -193,6 +193,7 @@ class TVLQR:
         self.tracking = tr = tracking or Tracking()
         self.t_plan, self.X_plan, self.U_plan, self.mode_plan = plan_arrays(rows)
         self._q = CubicHermiteSpline(self.t_plan, self.X_plan[:, 0:5], self.X_plan[:, 5:10], axis=0)
+        self._plan_memo: tuple[float, tuple[np.ndarray, np.ndarray, int]] | None = None
         self._v = self._q.derivative()
         self._a = self._v.derivative()
         dyn = ModeDynamics(scenario)
@@ -276,10 +277,14 @@ class TVLQR:
         """Planned state (Hermite in time between rows), control (its pusher acceleration) and
         mode at time t."""
         t = float(np.clip(t, self.t_plan[0], self.t_plan[-1]))
-        x = np.r_[self._q(t), self._v(t)]
+        if self._plan_memo is not None and self._plan_memo[0] == t:  # a control step asks 2-3 times
+            x, u, mode = self._plan_memo[1]
+            return x.copy(), u.copy(), mode
+        x = np.concatenate([self._q(t), self._v(t)])
         u = np.asarray(self._a(t), float)[3:5]
-        row = self.row_at(t)
-        return x, u, int(self.mode_plan[row])
+        mode = int(self.mode_plan[self.row_at(t)])
+        self._plan_memo = (t, (x.copy(), u.copy(), mode))
+        return x, u, mode
 
     def deviation(self, t: float, x_measured: np.ndarray) -> tuple[int, np.ndarray, np.ndarray]:
         """(control instant n, planned control u_plan, deviation x - x_plan with the angle's

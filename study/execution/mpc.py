@@ -66,12 +66,14 @@ class MPC(TVLQR):
         self.settings = settings or MPCSettings()
         super().__init__(scenario, rows, replace(tracking or Tracking(), period=self.settings.period))
         self.U_control = np.array([self.plan_at(t)[1] for t in self.times])  # u_plan at the control instants
+        self._A_all, self._B_all = np.stack(self.A_d), np.stack(self.B_d)  # per instant, as one array
 
     def reset(self) -> None:
         super().reset()
         self.solve_times: list[float] = []
         self.fallbacks = 0
         self._previous: tuple[int, np.ndarray] | None = None  # (instant, moves du_0..du_{H-1})
+        self._patterns: dict[int, _QPPattern] = {}  # per horizon length: the QP's sparsity
 
     def solve(self, n: int, dx0: np.ndarray) -> tuple[np.ndarray | None, float]:
         """The QP's moves (H x 2) at control instant n from the deviation ``dx0``, or None if
@@ -81,25 +83,15 @@ class MPC(TVLQR):
         H = min(self.settings.horizon, len(self.A_d) - n)
         nx, nu = 10, 2
         NX, NU = nx * (H + 1), nu * H
+        if H not in self._patterns:
+            self._patterns[H] = _QPPattern(H, nx, nu)
+        qp = self._patterns[H]
         Q, R = self.tracking.Q(), self.tracking.r * np.eye(nu)
         # cost: diag(Q, ..., Q, P_{n+H}, R, ..., R) over [dx_0..dx_H, du_0..du_{H-1}], upper triangle
-        P = _triu_csc(_block_diagonal([Q] * H + [self.P[n + H]] + [R] * H, offset=0), NX + NU)
+        P = qp.cost(np.concatenate([np.tile(Q.ravel(), H), self.P[n + H].ravel(), np.tile(R.ravel(), H)]))
         # rows [0, NX): dx_0 = dx0 and A_k dx_k - dx_{k+1} + B_k du_k = 0;
         # rows [NX, NX + 2 NU): du_k <= u_max - u_plan and -du_k <= u_max + u_plan
-        ii, jj = np.divmod(np.arange(nx * nx), nx)  # the entries of a 10 x 10 block
-        ib, jb = np.divmod(np.arange(nx * nu), nu)  # of a 10 x 2 block
-        k = np.arange(H)[:, None]
-        terms = [  # (rows, columns, values)
-            (np.arange(nx), np.arange(nx), np.ones(nx)),  # dx_0
-            (nx * (k + 1) + ii, nx * k + jj, np.stack(self.A_d[n : n + H]).reshape(H, -1)),  # A_k dx_k
-            (nx + np.arange(nx * H), nx + np.arange(nx * H), -np.ones(nx * H)),  # -dx_{k+1}
-            (nx * (k + 1) + ib, NX + nu * k + jb, np.stack(self.B_d[n : n + H]).reshape(H, -1)),  # B_k du_k
-            (NX + np.arange(NU), NX + np.arange(NU), np.ones(NU)),  # du_k
-            (NX + NU + np.arange(NU), NX + np.arange(NU), -np.ones(NU)),  # -du_k
-        ]
-        rows, cols, vals = (np.concatenate([np.ravel(term[i]) for term in terms]) for i in range(3))
-        nonzero = vals != 0
-        A = sp.csc_matrix((vals[nonzero], (rows[nonzero], cols[nonzero])), shape=(NX + 2 * NU, NX + NU))
+        A = qp.constraints(self._A_all[n : n + H].ravel(), self._B_all[n : n + H].ravel())
         u_plan = self.U_control[n : n + H].ravel()
         b = np.r_[dx0, np.zeros(nx * H), self.scenario.u_max - u_plan, self.scenario.u_max + u_plan]
         settings = clarabel.DefaultSettings()
@@ -132,25 +124,67 @@ class MPC(TVLQR):
         return u - u_plan
 
 
-def _block_diagonal(blocks: list[np.ndarray], offset: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """COO triplets (rows, cols, values) of the square blocks placed along the diagonal from
-    ``offset``."""
-    rows, cols, vals, at = [], [], [], offset
-    for block in blocks:
-        m = len(block)
-        i, j = np.divmod(np.arange(m * m), m)
-        rows.append(at + i)
-        cols.append(at + j)
-        vals.append(np.asarray(block, float).ravel())
-        at += m
-    return np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+class _QPPattern:
+    """The sparsity of the MPC QP of horizon H, computed once: per step only the values of
+    the blocks change. Entries whose value is 0 are dropped at each step, so the matrices are
+    those :func:`scipy.sparse.csc_matrix` would build from the same triplets."""
+
+    def __init__(self, H: int, nx: int, nu: int) -> None:
+        NX, NU = nx * (H + 1), nu * H
+        self.cost_shape = (NX + NU, NX + NU)
+        self.cons_shape = (NX + 2 * NU, NX + NU)
+        sizes = [nx] * (H + 1) + [nu] * H  # the cost's square blocks along the diagonal
+        rows, cols, at = [], [], 0
+        for m in sizes:
+            i, j = np.divmod(np.arange(m * m), m)
+            rows.append(at + i)
+            cols.append(at + j)
+            at += m
+        self._cost = _CSCOrder(np.concatenate(rows), np.concatenate(cols))
+        ii, jj = np.divmod(np.arange(nx * nx), nx)  # the entries of a 10 x 10 block
+        ib, jb = np.divmod(np.arange(nx * nu), nu)  # of a 10 x 2 block
+        k = np.arange(H)[:, None]
+        self._a_rows = (nx * (k + 1) + ii).ravel(), (nx * k + jj).ravel()  # A_k dx_k
+        self._b_rows = (nx * (k + 1) + ib).ravel(), (NX + nu * k + jb).ravel()  # B_k du_k
+        fixed = [
+            (np.arange(nx), np.arange(nx), np.ones(nx)),  # dx_0
+            (nx + np.arange(nx * H), nx + np.arange(nx * H), -np.ones(nx * H)),  # -dx_{k+1}
+            (NX + np.arange(NU), NX + np.arange(NU), np.ones(NU)),  # du_k
+            (NX + NU + np.arange(NU), NX + np.arange(NU), -np.ones(NU)),  # -du_k
+        ]
+        # the order of the triplets: dx_0, A_k, -dx_{k+1}, B_k, du_k, -du_k
+        self._fixed_head, self._fixed_mid, self._fixed_tail = fixed[0], fixed[1], fixed[2:]
+        parts = [fixed[0], self._a_rows, fixed[1], self._b_rows, *fixed[2:]]
+        self._cons = _CSCOrder(np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]))
+
+    def cost(self, blocks: np.ndarray) -> sp.csc_matrix:
+        """The upper triangle of the block-diagonal cost whose blocks' entries (row-major,
+        block after block) are ``blocks``."""
+        return self._cost.matrix(blocks, self.cost_shape, upper=True)
+
+    def constraints(self, a_blocks: np.ndarray, b_blocks: np.ndarray) -> sp.csc_matrix:
+        """The constraint matrix with the A_k and B_k entries (row-major, k after k)."""
+        vals = np.concatenate(
+            [self._fixed_head[2], a_blocks, self._fixed_mid[2], b_blocks, *(f[2] for f in self._fixed_tail)]
+        )
+        return self._cons.matrix(vals, self.cons_shape)
 
 
-def _triu_csc(triplets: tuple[np.ndarray, np.ndarray, np.ndarray], size: int) -> sp.csc_matrix:
-    """The upper triangle of the symmetric matrix given by COO triplets, as CSC."""
-    rows, cols, vals = triplets
-    keep = (rows <= cols) & (vals != 0)
-    return sp.csc_matrix((vals[keep], (rows[keep], cols[keep])), shape=(size, size))
+class _CSCOrder:
+    """COO positions sorted once into compressed-column order (by column, then row)."""
+
+    def __init__(self, rows: np.ndarray, cols: np.ndarray) -> None:
+        self.order = np.lexsort((rows, cols))
+        self.rows, self.cols = rows[self.order], cols[self.order]
+        self.upper = self.rows <= self.cols
+
+    def matrix(self, values: np.ndarray, shape: tuple[int, int], upper: bool = False) -> sp.csc_matrix:
+        vals = np.asarray(values, float)[self.order]
+        keep = vals != 0
+        if upper:
+            keep &= self.upper
+        indptr = np.r_[0, np.cumsum(np.bincount(self.cols[keep], minlength=shape[1]))]
+        return sp.csc_matrix((vals[keep], self.rows[keep], indptr), shape=shape)
 
 
 __all__ = ["MPC", "MPCSettings"]
