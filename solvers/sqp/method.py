@@ -220,273 +220,375 @@ class Timer:
 
 def sqp(nlp: NLP, x0: np.ndarray, p: np.ndarray, lam_g0=None, lam_x0=None, options=None) -> dict[str, Any]:
     """Run the method; returns a dict with status, raw_status, x, multipliers, trace and timings."""
-    opts = SQPOptions.from_mapping(options)
-    t_start = time.perf_counter()
-    deadline = time.process_time() + float(opts.max_cpu_time)  # CPU s of this process
-    F = nlp.functions
-    n, m = nlp.nx, nlp.ng
-    timer = Timer()
+    run = _Run(nlp, x0, p, lam_g0, lam_x0, SQPOptions.from_mapping(options))
+    while not run.terminated():
+        run.it += 1
+        run.iterate()
+    return run.result()
 
-    def timed(key, fn, *a, **kw):
-        t0 = time.perf_counter()
-        out = fn(*a, **kw)
-        timer.add(key, time.perf_counter() - t0)
-        return out
+
+@dataclass
+class _Step:
+    """One iteration's step: the QP's answer ``res`` (its ``d`` possibly corrected), whether it
+    came from the elastic QP, the first QP's status, and the linearised l1 violation."""
+
+    res: QPResult
+    elastic: bool
+    first_status: str
+    viol: float = 0.0  # l1 violation at x
+    viol_lin: float = 0.0  # of the linearised rows at x + d
+
+
+class _Run:
+    """The state of one SQP run (iterate, multipliers, penalty, proximal term, QP tolerance
+    factor, trace) and the method's steps of the module docstring, one method each."""
+
+    def __init__(self, nlp: NLP, x0, p, lam_g0, lam_x0, opts: SQPOptions) -> None:
+        self.nlp, self.p, self.opts = nlp, p, opts
+        self.t_start = time.perf_counter()
+        self.deadline = time.process_time() + float(opts.max_cpu_time)  # CPU s of this process
+        self.F = nlp.functions
+        self.n, self.m = nlp.nx, nlp.ng
+        self.timer = Timer()
+        self._setup_structure()
+        m = self.m
+        self.x = np.clip(np.asarray(x0, float), nlp.lbx, nlp.ubx)
+        self.lam_g = np.zeros(m) if lam_g0 is None else np.asarray(lam_g0, float).copy()
+        self.lam_x = np.zeros(self.n) if lam_x0 is None else np.asarray(lam_x0, float).copy()
+        self.f = self.timed("eval", self.F.objective, self.x, p)
+        self.grad = self.timed("eval", self.F.gradient, self.x, p)
+        self.g = self.timed("eval", self.F.constraints, self.x, p) if m else np.zeros(0)
+        self.J = self.timed("eval", self.F.jacobian, self.x, p) if m else None
+        self.jac_data = self.J.data if m else np.zeros(0)
+        self.nu = float(opts.penalty_init)
+        self.prox = float(opts.prox_init)  # proximal term mu I (Levenberg-Marquardt): adapted by the line search
+        self.ls_failures = 0
+        self.eps_scale = 1.0  # QP tolerance factor: /100 after a failed line search, back x10 per full step
+        self.warm = None
+        self.trace: list[dict[str, float]] = []
+        self.status, self.raw = "max_iter", "iteration limit"
+        self.it = 0
+        self.n_acceptable = 0
+        self.acceptable = False
+        self.stop = False
 
     # ---------------------------------------------------------------- set-up (patterns, QP object)
-    t0 = time.perf_counter()
-    # the sparsity pattern and the Hessian model's block structure are cached on the NLP; the QP
-    # solvers' workspaces are fresh for every run, so a run never depends on the one before it
-    ckey = (
-        "sqp",
-        int(opts.block_max),
-        float(opts.hessian_floor),
-        float(opts.mirror_scale),
-        bool(opts.augment_equalities),
-    )
-    if ckey not in nlp.cache:
-        import scipy.sparse as sp
+    def _setup_structure(self) -> None:
+        """The sparsity pattern and the Hessian model's block structure, cached on the NLP; the QP
+        solvers' workspaces are fresh for every run, so a run never depends on the one before it."""
+        t0 = time.perf_counter()
+        nlp, opts, F, m, p = self.nlp, self.opts, self.F, self.m, self.p
+        ckey = ("sqp", int(opts.block_max), float(opts.hessian_floor), float(opts.mirror_scale))
+        ckey += (bool(opts.augment_equalities),)
+        if ckey not in nlp.cache:
+            import scipy.sparse as sp
 
-        jp = F.jacobian(nlp.x0, p) if m else sp.csc_matrix((0, n))
-        model = ConvexifiedHessian(
-            F.hessian(nlp.x0, p, 1.0, np.zeros(m)),
-            block_max=int(opts.block_max),
-            floor=float(opts.hessian_floor),
-            mirror_scale=float(opts.mirror_scale),
+            jp = F.jacobian(nlp.x0, p) if m else sp.csc_matrix((0, self.n))
+            model = ConvexifiedHessian(
+                F.hessian(nlp.x0, p, 1.0, np.zeros(m)),
+                block_max=int(opts.block_max),
+                floor=float(opts.hessian_floor),
+                mirror_scale=float(opts.mirror_scale),
+            )
+            if opts.augment_equalities and m:
+                model.attach_rows(jp, nlp.lbg == nlp.ubg)
+            nlp.cache[ckey] = (Pattern(model.rows, model.cols, jp), model)
+        self.pattern, self.model = nlp.cache[ckey]
+        require_polish = opts.qp.require_polish
+        if require_polish == "auto":  # exact QP solutions of the block-convexified model; not of a shifted one
+            require_polish = self.model.big_index.size == 0
+        self.qp_layer = FallbackQP.for_pattern(self.pattern, opts.qp, require_polish, on_time=self.timer.add)
+        self.build_time = time.perf_counter() - t0
+
+    def timed(self, key, fn, *a, **kw):
+        t0 = time.perf_counter()
+        out = fn(*a, **kw)
+        self.timer.add(key, time.perf_counter() - t0)
+        return out
+
+    def eval_fg(self, xt):
+        return self.timed("eval", self.F.objective, xt, self.p), (
+            self.timed("eval", self.F.constraints, xt, self.p) if self.m else np.zeros(0)
         )
-        if opts.augment_equalities and m:
-            model.attach_rows(jp, nlp.lbg == nlp.ubg)
-        nlp.cache[ckey] = (Pattern(model.rows, model.cols, jp), model)
-    pattern, model = nlp.cache[ckey]
-    build_time = time.perf_counter() - t0
 
-    x = np.clip(np.asarray(x0, float), nlp.lbx, nlp.ubx)
-    lam_g = np.zeros(m) if lam_g0 is None else np.asarray(lam_g0, float).copy()
-    lam_x = np.zeros(n) if lam_x0 is None else np.asarray(lam_x0, float).copy()
-    f = timed("eval", F.objective, x, p)
-    grad = timed("eval", F.gradient, x, p)
-    g = timed("eval", F.constraints, x, p) if m else np.zeros(0)
-    J = timed("eval", F.jacobian, x, p) if m else None
-    jac_data = J.data if m else np.zeros(0)
-    nu = float(opts.penalty_init)
-    prox = float(opts.prox_init)  # proximal term mu I (Levenberg-Marquardt): adapted by the line search
-    ls_failures = 0
-    eps_scale = 1.0  # QP tolerance factor: /100 after a failed line search, back x10 per full step
-    warm = None
-    trace: list[dict[str, float]] = []
-    status, raw = "max_iter", "iteration limit"
-    it = 0
-    n_acceptable = 0
-
-    def eval_fg(xt):
-        return timed("eval", F.objective, xt, p), (timed("eval", F.constraints, xt, p) if m else np.zeros(0))
-
-    require_polish = opts.qp.require_polish
-    if require_polish == "auto":  # exact QP solutions of the block-convexified model; not of a shifted one
-        require_polish = model.big_index.size == 0
-    qp_layer = FallbackQP.for_pattern(pattern, opts.qp, require_polish, on_time=timer.add)
-
-    def row_rho() -> np.ndarray | None:
+    def row_rho(self) -> np.ndarray | None:
         """rho per constraint row of the current row augmentation (None: not augmented)."""
-        return getattr(model, "row_rho", None) if opts.augment_equalities else None
+        return getattr(self.model, "row_rho", None) if self.opts.augment_equalities else None
 
-    def solve_qp(p_data, lg, ug, elastic=False, eps=None, q=None, rho=None) -> QPResult:
-        q = grad if q is None else q
-        rho = nu if rho is None else rho
-        res = qp_layer.solve(
-            p_data, q, jac_data, lg, ug, nlp.lbx - x, nlp.ubx - x, elastic=elastic, rho=rho, eps=eps, warm=warm
-        )
-        rho_rows = row_rho()
-        if rho_rows is not None and m and np.all(np.isfinite(res.d)):
-            res.y_g = res.y_g + rho_rows * (J @ res.d)  # the multipliers of the QP without rho |A d|^2
+    def solve_qp(self, p_data, lg, ug, elastic=False, eps=None, q=None, rho=None) -> QPResult:
+        nlp, x = self.nlp, self.x
+        q = self.grad if q is None else q
+        rho = self.nu if rho is None else rho
+        lx, ux = nlp.lbx - x, nlp.ubx - x
+        kw = {"elastic": elastic, "rho": rho, "eps": eps, "warm": self.warm}
+        res = self.qp_layer.solve(p_data, q, self.jac_data, lg, ug, lx, ux, **kw)
+        rho_rows = self.row_rho()
+        if rho_rows is not None and self.m and np.all(np.isfinite(res.d)):
+            res.y_g = res.y_g + rho_rows * (self.J @ res.d)  # the multipliers of the QP without rho |A d|^2
         return res
 
-    def aug_curvature(d: np.ndarray) -> float:
+    def aug_curvature(self, d: np.ndarray) -> float:
         """``d' (rho A'A) d``: the part of ``d'Bd`` that the row augmentation adds."""
-        rho_rows = row_rho()
-        return float(np.sum(rho_rows * (J @ d) ** 2)) if rho_rows is not None and m else 0.0
+        rho_rows = self.row_rho()
+        return float(np.sum(rho_rows * (self.J @ d) ** 2)) if rho_rows is not None and self.m else 0.0
 
-    while True:
-        kkt = kkt_residuals(nlp, x, grad, g, J if m else np.zeros((0, n)), lam_g, lam_x)
-        if trace:
-            trace[-1] |= {"inf_pr": kkt.pr, "inf_du": kkt.du, "comp": kkt.comp}
+    # ---------------------------------------------------------------- termination
+    def terminated(self) -> bool:
+        """The KKT test, the acceptable level and the limits, at the current iterate."""
+        if self.stop:
+            return True
+        opts, nlp = self.opts, self.nlp
+        J = self.J if self.m else np.zeros((0, self.n))
+        self.kkt = kkt = kkt_residuals(nlp, self.x, self.grad, self.g, J, self.lam_g, self.lam_x)
+        if self.trace:
+            self.trace[-1] |= {"inf_pr": kkt.pr, "inf_du": kkt.du, "comp": kkt.comp}
         if kkt.pr <= opts.tol_pr and kkt.du <= opts.tol_du * kkt.scale and kkt.comp <= opts.tol_comp * kkt.scale:
-            status, raw = "converged", "KKT tolerances met"
-            break
-        acceptable = (
+            self.status, self.raw = "converged", "KKT tolerances met"
+            return True
+        self.acceptable = (
             kkt.pr <= opts.acceptable_pr
             and kkt.du <= opts.acceptable_du * kkt.scale
             and kkt.comp <= opts.acceptable_comp * kkt.scale
         )
-        n_acceptable = n_acceptable + 1 if acceptable else 0
-        if n_acceptable >= int(opts.acceptable_iter) > 0:
-            status, raw = "converged", f"acceptable level ({n_acceptable} iterations)"
-            break
-        if it >= int(opts.max_iter):
-            break
-        if time.process_time() > deadline:
-            status, raw = "timeout", "CPU-time limit"
-            break
-        it += 1
-        t_it = time.perf_counter()
-        tt0 = dict(timer.t)
-        # ------------------------------------------------------------ Hessian model
+        self.n_acceptable = self.n_acceptable + 1 if self.acceptable else 0
+        if self.n_acceptable >= int(opts.acceptable_iter) > 0:
+            self.status, self.raw = "converged", f"acceptable level ({self.n_acceptable} iterations)"
+            return True
+        if self.it >= int(opts.max_iter):
+            return True
+        if time.process_time() > self.deadline:
+            self.status, self.raw = "timeout", "CPU-time limit"
+            return True
+        return False
+
+    # ---------------------------------------------------------------- one iteration
+    def iterate(self) -> None:
+        """Hessian model, QP step, its correction, penalty, line search, then accept or reject."""
+        self.t_it = time.perf_counter()
+        self.tt0 = dict(self.timer.t)
+        p_data = self.hessian_model()
+        if p_data is None:
+            return
+        qp_opts = self.opts.qp
+        eps = float(np.clip(0.1 * max(self.kkt.pr, self.kkt.du) * self.eps_scale, qp_opts.eps_min, qp_opts.eps_max))
+        step = self.qp_step(p_data, eps)
+        if step is None:
+            return
+        self.correct(step)
+        nu_merit = self.penalty(step, p_data)
+        phi0 = self.f + nu_merit * step.viol
+        D = float(self.grad @ step.res.d) - nu_merit * (step.viol - step.viol_lin)
+        found = self.line_search(step, p_data, eps, StepTest(phi0, D, nu_merit, float(self.opts.armijo)))
+        # the step the trace records: the corrected one where the correction was taken
+        info = _step_info(step.first_status, D, step.viol, step.res.d) | {"viol1_lin": step.viol_lin}
+        if found is None:
+            self.reject(step, phi0, info)
+        else:
+            self.accept(step, phi0, info, *found)
+
+    # ------------------------------------------------------------ Hessian model
+    def hessian_model(self) -> np.ndarray | None:
+        """The convexified Hessian's QP values (None, and the run stopped, if that failed)."""
+        opts = self.opts
         try:
-            lam_h = np.clip(lam_g, -opts.hessian_multiplier_cap, opts.hessian_multiplier_cap)
-            h_data = timed("eval", F.hessian, x, p, 1.0, lam_h).data
-            kw = {"J_data": jac_data} if opts.augment_equalities and m else {}
-            p_data = pattern.p_values(timed("convexify", model.values, h_data, prox, **kw))
-            tau = model.tau
+            lam_h = np.clip(self.lam_g, -opts.hessian_multiplier_cap, opts.hessian_multiplier_cap)
+            h_data = self.timed("eval", self.F.hessian, self.x, self.p, 1.0, lam_h).data
+            kw = {"J_data": self.jac_data} if opts.augment_equalities and self.m else {}
+            p_data = self.pattern.p_values(self.timed("convexify", self.model.values, h_data, self.prox, **kw))
+            self.tau = self.model.tau
         except np.linalg.LinAlgError as exc:
-            status, raw = "error", f"convexification failed: {exc}"
-            break
-        # ------------------------------------------------------------ QP subproblem
-        eps = float(np.clip(0.1 * max(kkt.pr, kkt.du) * eps_scale, opts.qp.eps_min, opts.qp.eps_max))
+            self.status, self.raw, self.stop = "error", f"convexification failed: {exc}", True
+            return None
+        return p_data
+
+    # ------------------------------------------------------------ QP subproblem
+    def qp_step(self, p_data: np.ndarray, eps: float) -> _Step | None:
+        """The QP's step; the elastic QP with the steering rule when the QP fails, is infeasible
+        or has multipliers above ``elastic_limit``. None (the run stopped) if no step comes."""
+        opts, nlp, g, n = self.opts, self.nlp, self.g, self.n
         lg, ug = nlp.lbg - g, nlp.ubg - g
-        res = solve_qp(p_data, lg, ug, eps=eps)
+        res = self.solve_qp(p_data, lg, ug, eps=eps)
         elastic = False
         big = res.status in QP_OK and np.max(np.abs(res.y_g), initial=0.0) > opts.elastic_limit
         first_status = res.status + (" (multipliers too large)" if big else "")
         if res.status not in QP_OK or big or not np.all(np.isfinite(res.d)):
-            nu = max(nu, float(opts.elastic_weight))
-            res = solve_qp(p_data, lg, ug, elastic=True, eps=eps)
+            self.nu = max(self.nu, float(opts.elastic_weight))
+            res = self.solve_qp(p_data, lg, ug, elastic=True, eps=eps)
             elastic = True
             # steering (Byrd, Nocedal & Waltz 2008): the least linearised violation reachable
             # in this model, then nu raised (x10, at most 3 times) until the step removes at
             # least a tenth of what is removable; no raise when nothing can be removed
-            feas = solve_qp(p_data, lg, ug, elastic=True, eps=eps, q=np.zeros(n), rho=float(opts.steering_weight))
+            feas = self.solve_qp(p_data, lg, ug, elastic=True, eps=eps, q=np.zeros(n), rho=float(opts.steering_weight))
             if feas.status in QP_OK:
                 v0 = _l1_violation(nlp, g)
                 target = v0 - 0.1 * max(v0 - feas.slack, 0.0)
                 for _ in range(3):
-                    if res.status in QP_OK and res.slack <= target + 1e-12 or nu >= opts.penalty_max:
+                    if res.status in QP_OK and res.slack <= target + 1e-12 or self.nu >= opts.penalty_max:
                         break
-                    nu = min(10.0 * nu, opts.penalty_max)
-                    res = solve_qp(p_data, lg, ug, elastic=True, eps=eps)
+                    self.nu = min(10.0 * self.nu, opts.penalty_max)
+                    res = self.solve_qp(p_data, lg, ug, elastic=True, eps=eps)
         if res.status not in QP_OK + ("max_iter",) or not np.all(np.isfinite(res.d)):
-            status, raw = "error", f"QP subproblem {res.status}" + (" (elastic)" if elastic else "")
-            break
-        # ------------------------------------------------------------ QP accuracy
-        # OSQP meets eps in the residuals, so the step may violate the linearised rows by up to
-        # eps each: near feasibility that is more than the violation itself, and the merit
-        # rejects the step. With qp.projection (the default), correct the step by a least-norm
-        # projection.
-        viol = _l1_violation(nlp, g)
-        viol_lin = _l1_violation(nlp, g + J @ res.d) if m else 0.0
-        if opts.qp.projection and m and viol_lin > 0.0:
-            d_proj = _project_linearised(nlp, g, J, res.d)
+            self.status, self.raw = "error", f"QP subproblem {res.status}" + (" (elastic)" if elastic else "")
+            self.stop = True
+            return None
+        return _Step(res, elastic, first_status)
+
+    # ------------------------------------------------------------ QP accuracy
+    def correct(self, step: _Step) -> None:
+        """OSQP meets eps in the residuals, so the step may violate the linearised rows by up to
+        eps each: near feasibility that is more than the violation itself, and the merit
+        rejects the step. With qp.projection (the default), correct the step by a least-norm
+        projection."""
+        nlp, g, J = self.nlp, self.g, self.J
+        step.viol = _l1_violation(nlp, g)
+        step.viol_lin = _l1_violation(nlp, g + J @ step.res.d) if self.m else 0.0
+        if self.opts.qp.projection and self.m and step.viol_lin > 0.0:
+            d_proj = _project_linearised(nlp, g, J, step.res.d)
             v_proj = _l1_violation(nlp, g + J @ d_proj)
-            if v_proj < viol_lin:
-                res.d, viol_lin = d_proj, v_proj
-        d = res.d
-        # ------------------------------------------------------------ penalty and merit
-        nu_merit = nu
-        if m and not elastic:
-            nu = nu_merit = min(
-                _penalty_update(nu, opts, res, grad, d, p_data, pattern, max(viol - viol_lin, 0.0), aug_curvature(d)),
-                opts.penalty_max,
+            if v_proj < step.viol_lin:
+                step.res.d, step.viol_lin = d_proj, v_proj
+
+    # ------------------------------------------------------------ penalty and merit
+    def penalty(self, step: _Step, p_data: np.ndarray) -> float:
+        """The merit's penalty for this step (``_penalty_update`` after a non-elastic QP)."""
+        if self.m and not step.elastic:
+            d = step.res.d
+            viol_removed = max(step.viol - step.viol_lin, 0.0)
+            nu = _penalty_update(
+                self.nu, self.opts, step.res, self.grad, d, p_data, self.pattern, viol_removed, self.aug_curvature(d)
             )
-        phi0 = f + nu_merit * viol
-        D = float(grad @ d) - nu_merit * (viol - viol_lin)
-        # ------------------------------------------------------------ line search
-        check = StepTest(phi0, D, nu_merit, float(opts.armijo))
-        accepted, soc_used = False, False
-        xt = ft = gt = None
+            self.nu = min(nu, self.opts.penalty_max)
+        return self.nu
+
+    # ------------------------------------------------------------ line search
+    def line_search(self, step: _Step, p_data, eps: float, check: StepTest):
+        """Backtracking on the merit, with a second-order correction of a rejected full step.
+        Returns (x, f, g, step length, whether the correction was taken) or None."""
+        opts, nlp, x, g, J, m = self.opts, self.nlp, self.x, self.g, self.J, self.m
+        res, d = step.res, step.res.d
+        lg, ug = nlp.lbg - g, nlp.ubg - g
         alpha = 1.0
         while alpha >= opts.min_step:
             xt = np.clip(x + alpha * d, nlp.lbx, nlp.ubx)
-            ft, gt = eval_fg(xt)
-            accepted = check(ft, _l1_violation(nlp, gt) if np.all(np.isfinite(gt)) else math.inf, alpha)
-            if accepted:
-                break
+            ft, gt = self.eval_fg(xt)
+            if check(ft, _l1_violation(nlp, gt) if np.all(np.isfinite(gt)) else math.inf, alpha):
+                return xt, ft, gt, alpha, False
             soc = opts.second_order_correction
             if alpha == 1.0 and soc != "off" and m and np.isfinite(ft) and np.all(np.isfinite(gt)):
                 if soc == "projection":  # least-norm: J_S ds = (g + J d - g(x + d))_S, one sparse LU
                     d_soc = _soc_projection(nlp, x, g, gt, J, d, res.y_g, eps)
                 else:  # the QP re-solved with the rows' curvature along d
                     corr = gt - g - (J @ d)
-                    rs = solve_qp(p_data, lg - corr, ug - corr, elastic=elastic, eps=eps)
+                    rs = self.solve_qp(p_data, lg - corr, ug - corr, elastic=step.elastic, eps=eps)
                     d_soc = rs.d if rs.status in QP_OK and np.all(np.isfinite(rs.d)) else None
                 if d_soc is not None:
                     xs = np.clip(x + d_soc, nlp.lbx, nlp.ubx)
-                    fs, gs = eval_fg(xs)
+                    fs, gs = self.eval_fg(xs)
                     if check(fs, _l1_violation(nlp, gs) if np.all(np.isfinite(gs)) else math.inf, 1.0):
-                        xt, ft, gt, d, accepted, soc_used = xs, fs, gs, d_soc, True, True
-                        break
+                        res.d = d_soc
+                        return xs, fs, gs, 1.0, True
             alpha *= opts.backtrack
-        if not accepted:
-            ls_failures += 1
-            trace.append(
-                _row(it, f, phi0, 0.0, nu, tau, res, elastic, False, timer, tt0, t_it)
-                | _step_info(first_status, D, viol, d)
-                | {"viol1_lin": viol_lin}
-            )
-            if ls_failures > int(opts.max_line_search_failures):
-                if acceptable and int(opts.acceptable_iter) > 0:  # no descent left at an acceptable point
-                    status, raw = "converged", f"acceptable level ({n_acceptable} iterations, then no descent)"
-                else:
-                    status, raw = "error", "line search failed"
-                break
-            # an inexact QP step need not descend: solve the next QPs 100x more accurately; and
-            # take shorter, safer steps
-            eps_scale = max(eps_scale / 100, 1e-8)
-            prox = min(max(100 * prox, 10 * tau, 1e-4), float(opts.prox_max))
-            continue
-        ls_failures = 0  # the limit counts consecutive failures
+        return None
+
+    def _trace_row(self, step: _Step, phi0: float, alpha: float, soc: bool, info: dict) -> dict:
+        """The trace's row of this iteration: the step, the QP and the times spent (s)."""
+        spent = {k: self.timer.t[k] - self.tt0[k] for k in self.timer.t}
+        wall = time.perf_counter() - self.t_it
+        res = step.res
+        return {
+            "iter": self.it,
+            "obj": self.f,
+            "merit": phi0,
+            "alpha": alpha,
+            "penalty": self.nu,
+            "tau": self.tau,
+            "qp_status": res.status,
+            "qp_fallback_from": res.fallback_from,
+            "qp_iter": res.iterations,
+            "elastic": step.elastic,
+            "soc": soc,
+            "t_eval": spent["eval"],
+            "t_convexify": spent["convexify"],
+            "t_qp_setup": spent["qp_setup"],
+            "t_qp_solve": spent["qp_solve"],
+            "t_overhead": max(wall - sum(spent.values()), 0.0),
+        } | info
+
+    def reject(self, step: _Step, phi0: float, info: dict) -> None:
+        """No step passed the test: an inexact QP step need not descend, so solve the next QPs
+        100x more accurately and take shorter, safer steps; stop after too many in a row."""
+        opts = self.opts
+        self.ls_failures += 1
+        self.trace.append(self._trace_row(step, phi0, 0.0, False, info))
+        if self.ls_failures > int(opts.max_line_search_failures):
+            if self.acceptable and int(opts.acceptable_iter) > 0:  # no descent left at an acceptable point
+                self.status = "converged"
+                self.raw = f"acceptable level ({self.n_acceptable} iterations, then no descent)"
+            else:
+                self.status, self.raw = "error", "line search failed"
+            self.stop = True
+            return
+        self.eps_scale = max(self.eps_scale / 100, 1e-8)
+        self.prox = min(max(100 * self.prox, 10 * self.tau, 1e-4), float(opts.prox_max))
+
+    # ------------------------------------------------------------ accept the step
+    def accept(self, step: _Step, phi0: float, info: dict, xt, ft, gt, alpha: float, soc_used: bool) -> None:
+        """Move to the trial point; adapt the proximal term and the QP tolerance to the step
+        length; update the multipliers."""
+        opts, m, p = self.opts, self.m, self.p
+        self.ls_failures = 0  # the limit counts consecutive failures
         # a full step lets the model be trusted more, a backtracked one less
-        prox = (
-            max(prox / 10, float(opts.prox_min))
+        self.prox = (
+            max(self.prox / 10, float(opts.prox_min))
             if alpha == 1.0
-            else min(float(opts.prox_increase) * prox, float(opts.prox_max))
+            else min(float(opts.prox_increase) * self.prox, float(opts.prox_max))
         )
-        eps_scale = min(10 * eps_scale, 1.0) if alpha == 1.0 else eps_scale
-        # ------------------------------------------------------------ accept the step
-        step = alpha if not soc_used else 1.0
-        grad_new = timed("eval", F.gradient, xt, p)
-        J_new = timed("eval", F.jacobian, xt, p) if m else None
+        self.eps_scale = min(10 * self.eps_scale, 1.0) if alpha == 1.0 else self.eps_scale
+        grad_new = self.timed("eval", self.F.gradient, xt, p)
+        J_new = self.timed("eval", self.F.jacobian, xt, p) if m else None
         # multipliers: the blend lam + alpha (y - lam), or the QP's y outright when that fits
         # the KKT conditions at the new point better (after short steps the blend lags behind)
-        y_g, y_x = res.y_g, res.y_x
-        blend = (lam_g + step * (y_g - lam_g), lam_x + step * (y_x - lam_x))
-        if step < 1.0 and m:
-            k_blend = kkt_residuals(nlp, xt, grad_new, gt, J_new, *blend)
-            k_qp = kkt_residuals(nlp, xt, grad_new, gt, J_new, y_g, y_x)
+        y_g, y_x = step.res.y_g, step.res.y_x
+        blend = (self.lam_g + alpha * (y_g - self.lam_g), self.lam_x + alpha * (y_x - self.lam_x))
+        if alpha < 1.0 and m:
+            k_blend = kkt_residuals(self.nlp, xt, grad_new, gt, J_new, *blend)
+            k_qp = kkt_residuals(self.nlp, xt, grad_new, gt, J_new, y_g, y_x)
             better = max(k_qp.du / k_qp.scale, k_qp.comp / k_qp.scale) < max(
                 k_blend.du / k_blend.scale, k_blend.comp / k_blend.scale
             )
-            lam_g, lam_x = (y_g.copy(), y_x.copy()) if better else blend
+            self.lam_g, self.lam_x = (y_g.copy(), y_x.copy()) if better else blend
         else:
-            lam_g, lam_x = blend
-        warm = (d, np.r_[y_g, y_x])
-        x, f, g, grad = xt, ft, gt, grad_new
+            self.lam_g, self.lam_x = blend
+        d = step.res.d
+        self.warm = (d, np.r_[y_g, y_x])
+        self.x, self.f, self.g, self.grad = xt, ft, gt, grad_new
         if m:
-            J, jac_data = J_new, J_new.data
-        trace.append(
-            _row(it, f, phi0, step, nu, tau, res, elastic, soc_used, timer, tt0, t_it)
-            | _step_info(first_status, D, viol, d)
-            | {"viol1_lin": viol_lin}
-        )
-    total = time.perf_counter() - t_start
-    timings = dict(timer.t)
-    timings["overhead"] = max(total - build_time - sum(timer.t.values()), 0.0)
-    timings["build"] = build_time
-    timings["total"] = total
-    return {
-        "status": status,
-        "raw_status": raw,
-        "x": x,
-        "f": f,
-        "lam_g": lam_g,
-        "lam_x": lam_x,
-        "iterations": it,
-        "trace": trace,
-        "timings": timings,
-        "build_time": build_time,
-        "solve_time": total - build_time,
-        "kkt": kkt,
-        "penalty": nu,
-        "qp_fallbacks": qp_layer.fallbacks,
-    }
+            self.J, self.jac_data = J_new, J_new.data
+        self.trace.append(self._trace_row(step, phi0, alpha, soc_used, info))
+
+    # ---------------------------------------------------------------- the answer
+    def result(self) -> dict[str, Any]:
+        total = time.perf_counter() - self.t_start
+        timings = dict(self.timer.t)
+        timings["overhead"] = max(total - self.build_time - sum(self.timer.t.values()), 0.0)
+        timings["build"] = self.build_time
+        timings["total"] = total
+        return {
+            "status": self.status,
+            "raw_status": self.raw,
+            "x": self.x,
+            "f": self.f,
+            "lam_g": self.lam_g,
+            "lam_x": self.lam_x,
+            "iterations": self.it,
+            "trace": self.trace,
+            "timings": timings,
+            "build_time": self.build_time,
+            "solve_time": total - self.build_time,
+            "kkt": self.kkt,
+            "penalty": self.nu,
+            "qp_fallbacks": self.qp_layer.fallbacks,
+        }
 
 
 def _project_linearised(nlp: NLP, g: np.ndarray, J, d: np.ndarray) -> np.ndarray:
@@ -575,26 +677,3 @@ def _penalty_update(
         dBd = float(d @ pattern.hess_times(p_data, d)) - aug_curvature
         nu_d = opts.penalty_margin * max(float(grad @ d) + 0.5 * max(dBd, 0.0), 0.0) / (0.9 * viol)
     return max(nu_d, 0.5 * nu, float(opts.penalty_init))
-
-
-def _row(it, f, merit, alpha, nu, tau, res: QPResult, elastic, soc, timer: Timer, t_before: dict, t_it: float) -> dict:
-    spent = {k: timer.t[k] - t_before[k] for k in timer.t}
-    wall = time.perf_counter() - t_it
-    return {
-        "iter": it,
-        "obj": f,
-        "merit": merit,
-        "alpha": alpha,
-        "penalty": nu,
-        "tau": tau,
-        "qp_status": res.status,
-        "qp_fallback_from": res.fallback_from,
-        "qp_iter": res.iterations,
-        "elastic": elastic,
-        "soc": soc,
-        "t_eval": spent["eval"],
-        "t_convexify": spent["convexify"],
-        "t_qp_setup": spent["qp_setup"],
-        "t_qp_solve": spent["qp_solve"],
-        "t_overhead": max(wall - sum(spent.values()), 0.0),
-    }
