@@ -40,7 +40,7 @@ DEFAULTS: dict[str, Any] = {"max_iter": 3000, "tol": 1e-8, "max_cpu_time": 600.0
 LAYOUT = "stages"  # the variable and row order this backend needs (problems.pushing.transcription)
 # the scheme used when none is given: the penalty keeps the pairs out of the constraints, whose
 # Jacobian under the other schemes loses rank near the pairs' corners, which the stage-wise
-# factorisation does not absorb (docs/decisions.md)
+# factorisation does not absorb (docs/decisions/fatrop.md)
 SCHEDULE = "penalty"
 
 _POLL = 0.02  # s between checks of the child's CPU time

@@ -10,7 +10,7 @@ pair is near its corner, and Ipopt by default regularises the constraint block (
 after a factorisation has reported the matrix singular, which costs extra factorisations in
 every such iteration; with the regularisation always on, the degenerate collocation stages
 run several times faster and reach plans they did not reach within the time limit
-(docs/decisions.md).
+(docs/decisions/ipopt.md).
 """
 
 from __future__ import annotations

@@ -15,7 +15,7 @@ Variable bounds are one bounding-box constraint. Options (SNOPT's names, with de
 ``max_cpu_time``              600 s     "Time limit" (see below)
 =============================  ========  =====================================
 
-Drake's SNOPT ignores "Time limit" (docs/decisions.md), so the adapter enforces ``max_cpu_time`` itself: the first cost or constraint
+Drake's SNOPT ignores "Time limit" (docs/decisions/snopt.md), so the adapter enforces ``max_cpu_time`` itself: the first cost or constraint
 evaluation past it ends the solve with status ``timeout`` at the last evaluated point.
 Any other key is passed to SNOPT as an option name. SNOPT's ``info`` code is mapped to
 the normalised statuses and kept as the raw status. Drake reports no iteration count or

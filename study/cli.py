@@ -304,7 +304,7 @@ def _cmd_solve(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     from study.campaign.parallel import worker_init
 
-    worker_init()  # one native thread, as in a study's workers (docs/decisions.md: threads)
+    worker_init()  # one native thread, as in a study's workers (docs/decisions/study.md)
     rec = solve(
         scenario,
         solver=args.solver,

@@ -669,7 +669,7 @@ def _penalty_update(
     (relaxed complementarity, the friction links at rest) make the QP's ``y`` and ``d'Bd``
     spike for a few iterations; a monotone penalty (``max(nu, nu_d)``, or N&W 18.3's
     ``margin |y_g|_inf``) then stays large and every later step that trades objective for
-    second-order violation fails the merit test (docs/decisions.md). Halving the penalty
+    second-order violation fails the merit test (docs/decisions/sqp.md). Halving the penalty
     while the step still descends the merit lets it come back down.
     """
     nu_d = 0.0

@@ -1,7 +1,7 @@
 """Process pools for independent runs, one BLAS/OpenMP thread per worker.
 
 Two workers on two cores that each start a multi-threaded BLAS oversubscribe the machine
-and every iteration slows down (docs/decisions.md). Each worker therefore limits its native
+and every iteration slows down (docs/decisions/study.md). Each worker therefore limits its native
 thread pools to one thread (``threadpoolctl``) before solving.
 """
 

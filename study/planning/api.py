@@ -171,7 +171,7 @@ class _Solve:
         the same backend, first under the studied schedule, then under the elastic one; such a
         try ends when its first stage fails (a recovery never rescued one). The default guess
         under the full schedule is the last fallback, with the time left. The seed's Euler
-        (contact at the start of each step) is the better start (docs/decisions.md)."""
+        (contact at the start of each step) is the better start (docs/decisions/collocation.md)."""
         if isinstance(problem, MPCC) or transcription != "collocation" or x0 is not None:
             return [("given" if x0 is not None else "guess", self.sch, x0, 1.0)]
         scenario = mpcc.meta["scenario"]
