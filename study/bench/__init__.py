@@ -502,8 +502,15 @@ def fastpath_section() -> list[str]:
     return section(FASTPATH["before"], tuple(FASTPATH["backends"]))
 
 
+def curvature_section() -> list[str]:
+    from study.bench.curvature import section
+
+    return section()
+
+
 SECTIONS = {
     "fastpath": fastpath_section,
+    "curvature": curvature_section,
     "ipopt": ipopt_section,
     "fatrop": fatrop_section,
     "execution": execution_section,
@@ -570,6 +577,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         lines = ["# Benchmarks\n", f"{_machine()}. {note}"]
         lines += fastpath_section()
+        lines += curvature_section()
         lines += ipopt_section(args.repeats)
         lines += fidelity_section()
         lines += slsqp_section()

@@ -1,0 +1,133 @@
+"""Where Ipopt's first stage spends its iterations: Hessian regularisation and its sources.
+
+For a few seed-task NLPs (the relaxed MPCC's first stage, scholtes at sigma = 1e-2, from the
+default guess, Ipopt as the adapter sets it up) this section reports
+
+* the iterations, the trial factorisations of the KKT matrix (Ipopt's "Number of trial
+  factorizations performed", one per inertia correction tried), and the share of iterations
+  whose Hessian Ipopt had to regularise (``lg(rg)`` not ``-``, with its median);
+* at a few iterates of that run, for each group of rows (friction links, dynamics, contact,
+  outside-the-polygon rows, the relaxed complementarity rows): the largest multiplier and the
+  smallest eigenvalue of that group's share of the Lagrangian Hessian,
+  ``sum_{i in group} lambda_i grad^2 g_i``.
+
+Ipopt regularises the Hessian (``delta_w``) until the KKT matrix has the right inertia, so the
+group with the most negative eigenvalue is the one that sets ``delta_w`` and costs the extra
+factorisations.
+"""
+
+from __future__ import annotations
+
+import re
+import statistics
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+CASES = (("euler", 10), ("euler", 40), ("collocation", 10))
+SIGMA = 1e-2
+ITERATES = (5, 15, 40)
+
+
+def _first_stage(transcription: str, knots: int):
+    from problems.pushing.transcription import build
+    from problems.relaxation import relax
+    from problems.scenario import load
+
+    nlp = relax(build(load("seed"), transcription, "seed", knots=knots), "scholtes")
+    p = np.array(nlp.p_value, float)
+    p[-1] = SIGMA
+    return nlp, p
+
+
+def _ipopt(nlp, p, max_iter: int, log: Path | None = None):
+    import casadi as ca
+
+    from solvers.ipopt import DEFAULTS
+
+    opts = {k: v for k, v in DEFAULTS.items() if k != "max_cpu_time"} | {"max_iter": max_iter, "sb": "yes"}
+    if log is not None:
+        opts |= {"output_file": str(log), "file_print_level": 7}
+    solver = ca.nlpsol("first_stage", "ipopt", {"x": nlp.x, "f": nlp.f, "g": nlp.g, "p": nlp.p}, {"ipopt": opts})
+    out = solver(x0=nlp.x0, p=p, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lbg, ubg=nlp.ubg)
+    return np.asarray(out["x"]).ravel(), np.asarray(out["lam_g"]).ravel(), solver.stats()
+
+
+def _groups(nlp) -> dict[str, np.ndarray]:
+    """Row indices per group: the MPCC's row labels without their indices; the rows the
+    relaxation appends are ``complementarity``."""
+    labels = [str(label) for label in nlp.meta["row_labels"]]
+    labels += ["complementarity"] * (nlp.ng - len(labels))
+    names = [re.sub(r"[\[\]\d_,]+$", "", label) for label in labels]
+    return {name: np.flatnonzero(np.array(names) == name) for name in dict.fromkeys(names)}
+
+
+def _group_curvature(nlp, groups):
+    """A function (x, p, lam) -> {group: (max |lambda|, smallest eigenvalue of its Hessian share)}."""
+    import casadi as ca
+
+    lam = ca.SX.sym("lam", nlp.ng)
+    funcs = {}
+    for name, rows in groups.items():
+        mask = np.zeros(nlp.ng)
+        mask[rows] = 1.0
+        funcs[name] = ca.Function(name, [nlp.x, nlp.p, lam], [ca.hessian(ca.dot(lam * mask, nlp.g), nlp.x)[0]])
+
+    def evaluate(x, p, lam_g):
+        return {
+            name: (float(np.max(np.abs(lam_g[groups[name]]))), float(np.linalg.eigvalsh(np.array(f(x, p, lam_g)))[0]))
+            for name, f in funcs.items()
+        }
+
+    return evaluate
+
+
+def _log_counts(text: str) -> tuple[int, float, float]:
+    """(trial factorisations, share of iterations regularised, median lg(rg) of those)."""
+    trials = sum(int(k) for k in re.findall(r"Number of trial factorizations performed: (\d+)", text))
+    rg = []
+    for line in text.splitlines():
+        fields = line.split()
+        if len(fields) == 10 and re.fullmatch(r"\d+r?", fields[0]):  # an iteration line
+            rg.append(fields[6])
+    regularised = [float(v) for v in rg if v != "-"]
+    share = len(regularised) / max(len(rg), 1)
+    return trials, share, (statistics.median(regularised) if regularised else float("nan"))
+
+
+def section() -> list[str]:
+    out = [
+        "\n## Ipopt's first stage: regularisation and the curvature of each group of rows\n",
+        "The seed task's first stage (scholtes, sigma = 1e-2, default guess; `study/bench/curvature.py`). "
+        "Trial factorisations count the KKT factorisations of Ipopt's inertia correction; `lg(rg)` is "
+        "log10 of its Hessian regularisation delta_w. Then, at iterates of the same run, the largest "
+        "multiplier and the smallest eigenvalue of each row group's share of the Lagrangian Hessian.\n",
+        "| transcription | N | variables | iterations | trial factorisations | per iteration | iterations regularised | median lg(rg) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    curvature_rows = []
+    for transcription, knots in CASES:
+        nlp, p = _first_stage(transcription, knots)
+        with tempfile.TemporaryDirectory() as tmp:
+            log = Path(tmp) / "ipopt.txt"
+            _, _, stats = _ipopt(nlp, p, 3000, log)
+            trials, share, median_rg = _log_counts(log.read_text())
+        its = int(stats["iter_count"])
+        out.append(
+            f"| {transcription} | {knots} | {nlp.nx} | {its} | {trials} | {trials / max(its, 1):.2f} | "
+            f"{share:.0%} | {median_rg:.1f} |"
+        )
+        groups = _groups(nlp)
+        evaluate = _group_curvature(nlp, groups)
+        for k in ITERATES:
+            x, lam_g, _ = _ipopt(nlp, p, k)
+            for name, (lam_max, eig_min) in evaluate(x, p, lam_g).items():
+                curvature_rows.append(f"| {transcription} | {knots} | {k} | {name} | {lam_max:.3g} | {eig_min:.3g} |")
+    out += [
+        "",
+        "| transcription | N | iterate | rows | largest multiplier | smallest eigenvalue of their Hessian share |",
+        "|---|---|---|---|---|---|",
+        *curvature_rows,
+    ]
+    return out
