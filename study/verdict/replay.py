@@ -1,6 +1,6 @@
 """Plan fidelity: replay the planned push forces on the continuous slider dynamics.
 
-Written independently of the transcriptions (plain numpy): the slider state
+Written independently of the transcriptions (plain Python and numpy): the slider state
 ``y = [x, y, theta, vx, vy, omega]`` obeys ::
 
     m a     = R(theta) F_B(t) + sum_i f_i,     I alpha = p_B(t) x F_B(t) + sum_i (R r_i) x f_i
@@ -22,12 +22,11 @@ BDF, then Radau. Where more than one finishes they agree to ~1e-10 m
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
 from scipy.integrate import solve_ivp
-
-from problems import geometry as geo
 
 V_REG = 1e-6  # m/s (1e-7 made the stiff integrators crawl on resting bodies under load)
 REPLAY_TIME_LIMIT = 10.0  # s of computing per replay method (all intervals); past it the next method is tried
@@ -35,21 +34,44 @@ RTOL, ATOL = 1e-10, 1e-12
 METHODS = ("LSODA", "BDF", "Radau")  # tried in turn; the replay fails (unfaithful) when none finishes
 
 
+class SliderDynamics:
+    """dy/dt of the slider under a body-frame push force at a body-frame point (SI units), with
+    the scenario's constants held as plain floats: the replay calls it tens of thousands of
+    times, on a handful of support points, where scalar arithmetic is cheaper than numpy's."""
+
+    def __init__(self, scenario) -> None:
+        loads = np.asarray(scenario.support_loads, float)
+        self.points = [
+            (float(px), float(py), float(scenario.mu_table * load))
+            for (px, py), load in zip(np.asarray(scenario.support_points, float), loads, strict=True)
+        ]
+        self.mass, self.inertia = float(scenario.mass), float(scenario.inertia)
+
+    def __call__(self, y, force_body, point_body) -> np.ndarray:
+        theta, vx, vy, omega = float(y[2]), float(y[3]), float(y[4]), float(y[5])
+        c, s = math.cos(theta), math.sin(theta)
+        fbx, fby = float(force_body[0]), float(force_body[1])
+        force_x, force_y = c * fbx - s * fby, s * fbx + c * fby
+        torque = float(point_body[0]) * fby - float(point_body[1]) * fbx
+        reg2 = V_REG * V_REG
+        for px, py, mu_load in self.points:
+            rx, ry = c * px - s * py, s * px + c * py  # support point, world frame
+            vix, viy = vx - omega * ry, vy + omega * rx
+            scale = -mu_load / math.sqrt(vix * vix + viy * viy + reg2)  # f_i = -mu_t N_i v_i / |v_i|_reg
+            fx, fy = scale * vix, scale * viy
+            force_x += fx
+            force_y += fy
+            torque += rx * fy - ry * fx
+        return np.array([vx, vy, omega, force_x / self.mass, force_y / self.mass, torque / self.inertia])
+
+
 def slider_rhs(y: np.ndarray, force_body: np.ndarray, point_body: np.ndarray, scenario) -> np.ndarray:
     """dy/dt of the slider under a body-frame push force at a body-frame point (SI units)."""
-    theta, v, omega = y[2], y[3:5], y[5]
-    R = geo.rot(theta)
-    r_w = np.asarray(scenario.support_points, float) @ R.T  # (S, 2)
-    v_i = v + omega * np.stack([-r_w[:, 1], r_w[:, 0]], axis=1)
-    loads = np.asarray(scenario.support_loads, float)
-    f_i = -scenario.mu_table * loads[:, None] * v_i / np.sqrt(np.sum(v_i**2, 1) + V_REG**2)[:, None]
-    force = R @ force_body + f_i.sum(0)
-    torque = geo.cross2(point_body, force_body) + np.sum(geo.cross2(r_w, f_i))
-    return np.r_[v, omega, force / scenario.mass, torque / scenario.inertia]
+    return SliderDynamics(scenario)(np.asarray(y, float), np.asarray(force_body, float), np.asarray(point_body, float))
 
 
 def _constant(value):
-    c = np.asarray(value, float)
+    c = tuple(float(v) for v in np.asarray(value, float).ravel())
     return lambda t: c
 
 
@@ -73,10 +95,12 @@ def integrate(
     pb = point_body if callable(point_body) else _constant(point_body)
     deadline = time.perf_counter() + REPLAY_TIME_LIMIT if deadline is None else deadline
 
+    dynamics = SliderDynamics(scenario)
+
     def rhs(t: float, y: np.ndarray) -> np.ndarray:
         if time.perf_counter() > deadline:
             raise ReplayTimeout(f"replay integration ({method}) exceeded {REPLAY_TIME_LIMIT} s")
-        return slider_rhs(y, fb(t), pb(t), scenario)
+        return dynamics(y, fb(t), pb(t))
 
     sol = solve_ivp(rhs, t_span, y0, method=method, rtol=RTOL, atol=ATOL)
     if not sol.success:
@@ -90,6 +114,31 @@ def lagrange3(a0: np.ndarray, ac: np.ndarray, a1: np.ndarray, t0: float, t1: flo
     def value(t: float) -> np.ndarray:
         s = (t - t0) / (t1 - t0)
         return a0 * (2 * s - 1) * (s - 1) + ac * 4 * s * (1 - s) + a1 * s * (2 * s - 1)
+
+    return value
+
+
+def _lagrange3_pair(a0, ac, a1, t0: float, t1: float):
+    """:func:`lagrange3` for 2-vectors, as a pair of floats (the replay's force and point)."""
+    (a0x, a0y), (acx, acy), (a1x, a1y) = (tuple(map(float, v)) for v in (a0, ac, a1))
+    t0, inv = float(t0), 1.0 / (float(t1) - float(t0))
+
+    def value(t: float) -> tuple[float, float]:
+        s = (t - t0) * inv
+        w0, wc, w1 = (2 * s - 1) * (s - 1), 4 * s * (1 - s), s * (2 * s - 1)
+        return w0 * a0x + wc * acx + w1 * a1x, w0 * a0y + wc * acy + w1 * a1y
+
+    return value
+
+
+def _lerp_pair(a0, a1, t0: float, t1: float):
+    """The straight line from (t0, a0) to (t1, a1) for 2-vectors, as a pair of floats."""
+    (a0x, a0y), (a1x, a1y) = (tuple(map(float, v)) for v in (a0, a1))
+    t0, inv = float(t0), 1.0 / (float(t1) - float(t0))
+
+    def value(t: float) -> tuple[float, float]:
+        s = (t - t0) * inv
+        return a0x + s * (a1x - a0x), a0y + s * (a1y - a0y)
 
     return value
 
@@ -131,14 +180,11 @@ def _replay(scenario, times, states, force_body, point_body, interpolation, midp
         if interpolation == "previous":
             fb, pb = force_body[n], point_body[n]
         elif interpolation == "linear":
-
-            def lerp(a, t0=t0, t1=t1, n=n):
-                return lambda t: a[n] + (t - t0) / (t1 - t0) * (a[n + 1] - a[n])
-
-            fb, pb = lerp(force_body), lerp(point_body)
+            fb = _lerp_pair(force_body[n], force_body[n + 1], t0, t1)
+            pb = _lerp_pair(point_body[n], point_body[n + 1], t0, t1)
         else:
-            fb = lagrange3(force_body[n], midpoints[0][n], force_body[n + 1], t0, t1)
-            pb = lagrange3(point_body[n], midpoints[1][n], point_body[n + 1], t0, t1)
+            fb = _lagrange3_pair(force_body[n], midpoints[0][n], force_body[n + 1], t0, t1)
+            pb = _lagrange3_pair(point_body[n], midpoints[1][n], point_body[n + 1], t0, t1)
         y = integrate(y, (t0, t1), fb, pb, scenario, deadline, method)
         out.append(y)
     return np.array(out)
