@@ -275,8 +275,6 @@ def validate(raw: dict[str, Any], source: str = "") -> Scenario:
     )
 
 
-
-
 def _check_tables(raw: dict[str, Any]) -> None:
     """Every table and key known, every required one present."""
     for key, value in raw.items():

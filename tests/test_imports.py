@@ -105,10 +105,14 @@ def test_a_planted_cycle_of_function_level_imports_is_found():
     a = ast.parse("def f():\n    from study.verdict.replay import replay\n    return replay\n")
     b = ast.parse("import numpy\n\ndef g():\n    import study.verdict.validate as v\n    return v\n")
     planted = graph() | {
-        "study.verdict.validate": graph()["study.verdict.validate"] | imports_in(a, "study.verdict.validate", False, known),
+        "study.verdict.validate": graph()["study.verdict.validate"]
+        | imports_in(a, "study.verdict.validate", False, known),
         "study.verdict.replay": graph()["study.verdict.replay"] | imports_in(b, "study.verdict.replay", False, known),
     }
-    assert "study.verdict.replay" in planted["study.verdict.validate"] and "study.verdict.validate" in planted["study.verdict.replay"]
+    assert (
+        "study.verdict.replay" in planted["study.verdict.validate"]
+        and "study.verdict.validate" in planted["study.verdict.replay"]
+    )
     with pytest.raises(graphlib.CycleError):
         graphlib.TopologicalSorter(planted).prepare()
 

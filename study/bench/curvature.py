@@ -1,8 +1,11 @@
-"""Where Ipopt's first stage spends its iterations: Hessian regularisation and its sources.
+"""Where Ipopt's first stage spends its time and iterations: factorisations, function
+evaluations, Hessian regularisation and its sources.
 
 For a few seed-task NLPs (the relaxed MPCC's first stage, scholtes at sigma = 1e-2, from the
 default guess, Ipopt as the adapter sets it up) this section reports
 
+* Ipopt's own split of its time between the function evaluations and the rest (the KKT
+  factorisations above all), from its timing statistics;
 * the iterations, the trial factorisations of the KKT matrix (Ipopt's "Number of trial
   factorizations performed", one per inertia correction tried), and the share of iterations
   whose Hessian Ipopt had to regularise (``lg(rg)`` not ``-``, with its median);
@@ -48,7 +51,7 @@ def _ipopt(nlp, p, max_iter: int, log: Path | None = None):
 
     opts = {k: v for k, v in DEFAULTS.items() if k != "max_cpu_time"} | {"max_iter": max_iter, "sb": "yes"}
     if log is not None:
-        opts |= {"output_file": str(log), "file_print_level": 7}
+        opts |= {"output_file": str(log), "file_print_level": 7, "print_timing_statistics": "yes"}
     solver = ca.nlpsol("first_stage", "ipopt", {"x": nlp.x, "f": nlp.f, "g": nlp.g, "p": nlp.p}, {"ipopt": opts})
     out = solver(x0=nlp.x0, p=p, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lbg, ubg=nlp.ubg)
     return np.asarray(out["x"]).ravel(), np.asarray(out["lam_g"]).ravel(), solver.stats()
@@ -83,6 +86,17 @@ def _group_curvature(nlp, groups):
     return evaluate
 
 
+def _seconds(text: str) -> tuple[float, float]:
+    """(s in Ipopt without function evaluations, s in function evaluations) from its summary."""
+
+    def value(label: str) -> float:
+        match = re.search(re.escape(label) + r"\s*=\s*([0-9.eE+-]+)", text)
+        return float(match.group(1)) if match else float("nan")
+
+    ipopt = value("Total seconds in IPOPT (w/o function evaluations)")
+    return ipopt, value("Total seconds in NLP function evaluations")
+
+
 def _log_counts(text: str) -> tuple[int, float, float]:
     """(trial factorisations, share of iterations regularised, median lg(rg) of those)."""
     trials = sum(int(k) for k in re.findall(r"Number of trial factorizations performed: (\d+)", text))
@@ -98,13 +112,14 @@ def _log_counts(text: str) -> tuple[int, float, float]:
 
 def section() -> list[str]:
     out = [
-        "\n## Ipopt's first stage: regularisation and the curvature of each group of rows\n",
+        "\n## Ipopt's first stage: time, regularisation and the curvature of each group of rows\n",
         "The seed task's first stage (scholtes, sigma = 1e-2, default guess; `study/bench/curvature.py`). "
         "Trial factorisations count the KKT factorisations of Ipopt's inertia correction; `lg(rg)` is "
         "log10 of its Hessian regularisation delta_w. Then, at iterates of the same run, the largest "
         "multiplier and the smallest eigenvalue of each row group's share of the Lagrangian Hessian.\n",
-        "| transcription | N | variables | iterations | trial factorisations | per iteration | iterations regularised | median lg(rg) |",
-        "|---|---|---|---|---|---|---|---|",
+        "| transcription | N | variables | iterations | trial factorisations | per iteration "
+        "| iterations regularised | median lg(rg) | Ipopt s | function evaluations s |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     curvature_rows = []
     for transcription, knots in CASES:
@@ -112,11 +127,13 @@ def section() -> list[str]:
         with tempfile.TemporaryDirectory() as tmp:
             log = Path(tmp) / "ipopt.txt"
             _, _, stats = _ipopt(nlp, p, 3000, log)
-            trials, share, median_rg = _log_counts(log.read_text())
+            text = log.read_text()
+            trials, share, median_rg = _log_counts(text)
+            ipopt_s, eval_s = _seconds(text)
         its = int(stats["iter_count"])
         out.append(
             f"| {transcription} | {knots} | {nlp.nx} | {its} | {trials} | {trials / max(its, 1):.2f} | "
-            f"{share:.0%} | {median_rg:.1f} |"
+            f"{share:.0%} | {median_rg:.1f} | {ipopt_s:.3g} | {eval_s:.3g} |"
         )
         groups = _groups(nlp)
         evaluate = _group_curvature(nlp, groups)

@@ -158,7 +158,9 @@ def compare(before: str = "HEAD^", backends: tuple[str, ...] = BACKENDS) -> list
     rows = []
     with tempfile.TemporaryDirectory(prefix="fastpath-") as tmp:
         tree = Path(tmp) / "before"
-        subprocess.run(["git", "worktree", "add", "--detach", str(tree), before], cwd=ROOT, check=True, capture_output=True)
+        subprocess.run(
+            ["git", "worktree", "add", "--detach", str(tree), before], cwd=ROOT, check=True, capture_output=True
+        )
         try:
             revision = subprocess.run(
                 ["git", "rev-parse", "--short", before], cwd=ROOT, check=True, capture_output=True, text=True
