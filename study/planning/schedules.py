@@ -42,6 +42,7 @@ from solvers.base import cpu_seconds
 RULES = ("geometric", "superlinear")
 POLISH_MAX_ITER = 1000  # iterations of one polish (docs/relaxation.md)
 STABLE_POLISH_MAX_ITER = 200  # iterations of a polish tried on a stable branch before the schedule ends
+STABLE_COMP = 1e-2  # a branch counts as identified only at stages complementary to this (the pairs' units)
 STAGE_TOL = 1e-6  # convergence tolerance of a relaxed stage, for backends that name theirs (docs/relaxation.md)
 
 
@@ -63,6 +64,7 @@ class Schedule:
     stage_tol: float | None = STAGE_TOL  # the backend's tolerance in relaxed stages a polish follows; None: its own
     polish_stable: bool = True  # try the polish once two successive usable stages identify the same branch
     stable_polish_max_iter: int = STABLE_POLISH_MAX_ITER  # the iteration limit of such a polish
+    stable_comp: float = STABLE_COMP  # ... once both stages are complementary to this (max_i min(G_i, H_i))
     feas_tol: float = 1e-6
     name: str = ""
 
@@ -72,7 +74,7 @@ class Schedule:
             raise ValueError(f"schedule.scheme: {self.scheme!r} is not one of {', '.join(SCHEMES)}")
         if self.rule not in RULES:
             raise ValueError(f"schedule.rule: {self.rule!r} is not one of {', '.join(RULES)}")
-        for key in ("sigma0", "sigma_min", "comp_tol", "feas_tol", "stage_tol"):
+        for key in ("sigma0", "sigma_min", "comp_tol", "feas_tol", "stage_tol", "stable_comp"):
             v = getattr(self, key)
             if key == "stage_tol" and v is None:
                 continue
@@ -243,8 +245,10 @@ def run(
                 if out.polished:
                     return out
             elif sch.polish_stable and sch.polish and mpcc.npairs:
-                now = branch(xb)
-                stable = last_branch is not None and np.array_equal(now, last_branch)
+                # a branch read off a loosely relaxed stage (both sides of its pairs still large) is
+                # not identified yet: only stages complementary to stable_comp count
+                now = branch(xb) if stage.complementarity <= sch.stable_comp else None
+                stable = now is not None and last_branch is not None and np.array_equal(now, last_branch)
                 if stable and not any(np.array_equal(now, b) for b in polished_branches):
                     left = None if time_limit is None else remaining()
                     if left is not None and left <= 0:

@@ -173,7 +173,10 @@ def test_the_polish_follows_the_first_stable_branch_once():
 
     late = run(mpcc, "ipopt", {"scheme": "scholtes", "polish_stable": False}, accept=accept)
     stable = run(mpcc, "ipopt", "scholtes", accept=accept)
-    assert [s.kind for s in stable.stages] == ["relax", "relax", "polish"]
+    kinds = [s.kind for s in stable.stages]
+    assert kinds[-1] == "polish" and set(kinds[:-1]) == {"relax"} and len(kinds) >= 3
+    # the two stages before the polish identified the branch, each complementary to stable_comp
+    assert all(s.complementarity <= Schedule().stable_comp for s in stable.stages[-3:-1])
     assert stable.polished and len(stable.stages) < len(late.stages)
     np.testing.assert_allclose(stable.x, KNOWN_POINTS["kth3"], atol=1e-8)
     never = run(mpcc, "ipopt", "scholtes", accept=lambda x: False)
@@ -282,3 +285,19 @@ def test_relaxed_stages_use_the_schedules_stage_tolerance_and_the_polish_the_bac
         assert seen and all(t == 1e-9 for _, t in seen)
     finally:
         del solvers.REGISTRY["recording"]
+
+
+@pytest.mark.parametrize("name", ["jr2", "scale2", "flp2"])
+def test_a_loose_first_stage_does_not_decide_the_branch(name):
+    """From sigma0 = 10 the first stages' pairs are far from complementary and their smaller
+    sides are not yet the solution's: the stable polish waits for stages complementary to
+    stable_comp, and the schedule reaches the published optimum."""
+    from study.planning.schedules import run
+
+    mpcc = PROBLEMS[name]()
+    out = run(
+        mpcc, "ipopt", {"scheme": "scholtes", "sigma0": 10.0}, accept=lambda x: bool(validate(mpcc, x)["success"])
+    )
+    assert validate(mpcc, out.x)["success"]
+    f_star = mpcc.meta["f_star"]
+    assert abs(out.objective - f_star) <= 1e-4 * max(1.0, abs(f_star)), (out.objective, f_star)
