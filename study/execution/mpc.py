@@ -144,18 +144,18 @@ class _QPPattern:
         ii, jj = np.divmod(np.arange(nx * nx), nx)  # the entries of a 10 x 10 block
         ib, jb = np.divmod(np.arange(nx * nu), nu)  # of a 10 x 2 block
         k = np.arange(H)[:, None]
-        self._a_rows = (nx * (k + 1) + ii).ravel(), (nx * k + jj).ravel()  # A_k dx_k
-        self._b_rows = (nx * (k + 1) + ib).ravel(), (NX + nu * k + jb).ravel()  # B_k du_k
-        fixed = [
+        parts = [  # (rows, columns, values; None: the step's A_k or B_k entries)
             (np.arange(nx), np.arange(nx), np.ones(nx)),  # dx_0
+            ((nx * (k + 1) + ii).ravel(), (nx * k + jj).ravel(), None),  # A_k dx_k
             (nx + np.arange(nx * H), nx + np.arange(nx * H), -np.ones(nx * H)),  # -dx_{k+1}
+            ((nx * (k + 1) + ib).ravel(), (NX + nu * k + jb).ravel(), None),  # B_k du_k
             (NX + np.arange(NU), NX + np.arange(NU), np.ones(NU)),  # du_k
             (NX + NU + np.arange(NU), NX + np.arange(NU), -np.ones(NU)),  # -du_k
         ]
-        # the order of the triplets: dx_0, A_k, -dx_{k+1}, B_k, du_k, -du_k
-        self._fixed_head, self._fixed_mid, self._fixed_tail = fixed[0], fixed[1], fixed[2:]
-        parts = [fixed[0], self._a_rows, fixed[1], self._b_rows, *fixed[2:]]
         self._cons = _CSCOrder(np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]))
+        self._cons_values = np.concatenate([np.zeros(p[0].size) if p[2] is None else p[2] for p in parts])
+        ends = np.cumsum([p[0].size for p in parts])
+        self._a_slice, self._b_slice = slice(ends[0], ends[1]), slice(ends[2], ends[3])
 
     def cost(self, blocks: np.ndarray) -> sp.csc_matrix:
         """The upper triangle of the block-diagonal cost whose blocks' entries (row-major,
@@ -164,9 +164,8 @@ class _QPPattern:
 
     def constraints(self, a_blocks: np.ndarray, b_blocks: np.ndarray) -> sp.csc_matrix:
         """The constraint matrix with the A_k and B_k entries (row-major, k after k)."""
-        vals = np.concatenate(
-            [self._fixed_head[2], a_blocks, self._fixed_mid[2], b_blocks, *(f[2] for f in self._fixed_tail)]
-        )
+        vals = self._cons_values.copy()
+        vals[self._a_slice], vals[self._b_slice] = a_blocks, b_blocks
         return self._cons.matrix(vals, self.cons_shape)
 
 
