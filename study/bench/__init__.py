@@ -508,8 +508,15 @@ def curvature_section() -> list[str]:
     return section()
 
 
+def trials_section() -> list[str]:
+    from study.bench.trials import section
+
+    return section()
+
+
 SECTIONS = {
     "fastpath": fastpath_section,
+    "trials": trials_section,
     "curvature": curvature_section,
     "ipopt": ipopt_section,
     "fatrop": fatrop_section,
@@ -584,6 +591,7 @@ def main(argv: list[str] | None = None) -> int:
         lines += sqp_section()
         lines += fatrop_section()
         lines += execution_section()
+        lines += trials_section()
     BENCH_FILE.parent.mkdir(exist_ok=True)
     atomic_write(BENCH_FILE, ("\n".join(lines).rstrip("\n") + "\n").encode())
     print("\n".join(lines))

@@ -226,7 +226,12 @@ def run_executions(
         else:
             import multiprocessing as mp
 
-            with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+            from study.campaign.parallel import worker_init
+
+            # one native thread per worker, as the solves' workers: two multi-threaded BLAS pools
+            # on two cores make the controllers' matrix exponentials 100x slower (docs/decisions/study.md)
+            pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=worker_init)
+            with pool:
                 for _ in pool.map(_run_one, args):
                     bar.update()
     finally:

@@ -31,6 +31,8 @@ final pose, and the pusher never penetrates the slider deeper than ``PENETRATION
 
 from __future__ import annotations
 
+import copy
+import re
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -52,6 +54,7 @@ PENETRATION_TOL = 1e-3  # m
 SETTLE = 0.2  # s of simulation after the plan's horizon, pusher held at its last position
 LOG_STEP = 0.005  # s between logged states (contact depth and tracking are sampled there)
 CONTROLLERS = ("open-loop", "tvlqr", "mpc")
+BATCH = 20  # trials simulated in one plant (docs/execution.md, "Trials in one plant")
 
 
 @dataclass(frozen=True)
@@ -190,38 +193,38 @@ NOMINAL = {
 }
 
 
-def build(scenario: Scenario, commanded=None, world: dict[str, Any] | None = None, offset_input: bool = False):
-    """The Drake diagram: plant, scene graph and the pusher's commanded motion ``commanded``
-    (a Drake trajectory of the pusher position, m; its derivative is the commanded
-    velocity), or, when None, an exported desired-state input [x, y, vx, vy]. With
-    ``offset_input`` the desired state is ``commanded`` plus an exported input
-    ``pusher_offset`` [dx, dy, dvx, dvy] (a feedback controller's correction). ``world``
-    holds a trial's scale factors and centre-of-mass offset (:meth:`Perturbation.draw`).
-    Returns (diagram, plant, slider body, pusher joints, z of the slider's centre)."""
+@dataclass(frozen=True)
+class _Trial:
+    """One trial's world in a plant: the slider, the pusher's tip and joints, the table's geometry
+    and the name of the exported input that offsets the pusher's desired state."""
+
+    slider: Any
+    tip: Any
+    joints: tuple[Any, Any]
+    table: Any
+    offset_port: str
+
+
+def _add_world(plant, scenario: Scenario, w: dict[str, Any], suffix: str) -> _Trial:
+    """Add one trial's slider, table and pusher (in the world ``w``, :meth:`Perturbation.draw`)
+    to ``plant``; ``suffix`` names the model instances of a trial among several ("": the only one,
+    in the default instance)."""
     from pydrake.geometry import Box, Convex, Sphere
     from pydrake.math import RigidTransform
-    from pydrake.multibody.plant import (
-        AddMultibodyPlant,
-        CoulombFriction,
-        MultibodyPlantConfig,
-    )
+    from pydrake.multibody.plant import CoulombFriction
     from pydrake.multibody.tree import PdControllerGains, PrismaticJoint, SpatialInertia, UnitInertia
-    from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import Adder, TrajectorySource
 
-    builder = DiagramBuilder()
-    plant, scene = AddMultibodyPlant(
-        MultibodyPlantConfig(time_step=TIME_STEP, discrete_contact_approximation="lagged", contact_model="point"),
-        builder,
-    )
-    w = NOMINAL | (world or {})
     mu_t, mu_p = scenario.mu_table * w["mu_table_scale"], scenario.mu_pusher * w["mu_pusher_scale"]
     m, izz = scenario.mass * w["mass_scale"], scenario.inertia * w["mass_scale"]  # same shape, denser
     ixx = m * SLIDER_HEIGHT**2 / 12 + izz / 2  # a thin prism: only izz enters the planar motion
     com = np.r_[w["com_offset"], 0.0]
     # unit inertia about the body origin: about the centre of mass, shifted by the offset (parallel axes)
     unit = UnitInertia(ixx / m, ixx / m, izz / m).ShiftFromCenterOfMass(-com)
-    slider = plant.AddRigidBody("slider", SpatialInertia(m, com, unit))
+    inertia = SpatialInertia(m, com, unit)
+    if suffix:
+        slider = plant.AddRigidBody("slider", plant.AddModelInstance(f"trial{suffix}"), inertia)
+    else:
+        slider = plant.AddRigidBody("slider", inertia)
     z0 = SLIDER_HEIGHT / 2 + SUPPORT_RADIUS
     table = CoulombFriction(mu_t, mu_t)
     for i, r in enumerate(np.asarray(scenario.support_points, float)):
@@ -236,10 +239,10 @@ def build(scenario: Scenario, commanded=None, world: dict[str, Any] | None = Non
         CoulombFriction(mu_p, mu_p),
     )
     # the table: a thick box whose top face is z = 0
-    plant.RegisterCollisionGeometry(
-        plant.world_body(), RigidTransform([0.0, 0.0, -0.5]), Box(20.0, 20.0, 1.0), "table", table
+    table_id = plant.RegisterCollisionGeometry(
+        plant.world_body(), RigidTransform([0.0, 0.0, -0.5]), Box(20.0, 20.0, 1.0), f"table{suffix}", table
     )
-    pusher_model = plant.AddModelInstance("pusher")
+    pusher_model = plant.AddModelInstance(f"pusher{suffix}")
     small = SpatialInertia.SolidSphereWithMass(PUSHER_MASS, PUSHER_RADIUS)
     carriage = plant.AddRigidBody("carriage", pusher_model, small)
     tip = plant.AddRigidBody("tip", pusher_model, small)
@@ -251,21 +254,85 @@ def build(scenario: Scenario, commanded=None, world: dict[str, Any] | None = Non
     for j in (jx, jy):
         act = plant.AddJointActuator(f"{j.name()}_motor", j)
         act.set_controller_gains(PdControllerGains(p=PUSHER_GAINS[0], d=PUSHER_GAINS[1]))
+    return _Trial(slider, tip, (jx, jy), table_id, f"pusher_offset{suffix}")
+
+
+def _separate(plant, scene, trials: list[_Trial]) -> None:
+    """No contact between the geometries of different trials (each trial's slider, pusher and
+    table), which share one place in the plant."""
+    from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
+
+    sets = [
+        GeometrySet(
+            [*plant.GetCollisionGeometriesForBody(t.slider), *plant.GetCollisionGeometriesForBody(t.tip), t.table]
+        )
+        for t in trials
+    ]
+    manager = scene.collision_filter_manager()
+    for i in range(len(sets)):
+        for j in range(i + 1, len(sets)):
+            manager.Apply(CollisionFilterDeclaration().ExcludeBetween(sets[i], sets[j]))
+
+
+def build_worlds(
+    scenario: Scenario, commanded=None, worlds: list[dict[str, Any] | None] | None = None, offset_input: bool = False
+):
+    """The Drake diagram of one or several trials: plant, scene graph and the pusher's commanded
+    motion ``commanded`` (a Drake trajectory of the pusher position, m; its derivative is the
+    commanded velocity), or, when None, an exported desired-state input [x, y, vx, vy] (one
+    trial only). With ``offset_input`` each trial's desired state is ``commanded`` plus an
+    exported input [dx, dy, dvx, dvy] (a feedback controller's correction), named by
+    :class:`_Trial`. ``worlds`` holds each trial's scale factors and centre-of-mass offset
+    (:meth:`Perturbation.draw`; default one nominal world).
+
+    Several trials share one plant and one place, with no contact between them
+    (:func:`_separate`): one discrete step then solves one convex contact problem whose
+    solution is each trial's own within the contact solver's tolerance, for a fraction of the
+    cost of a step per trial (docs/execution.md, "Trials in one plant"). Returns (diagram,
+    plant, trials, z of the slider's centre)."""
+    from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import Adder, TrajectorySource
+
+    worlds = [None] if worlds is None else list(worlds)
+    if commanded is None and len(worlds) != 1:
+        raise ValueError("build_worlds: an exported desired-state input needs one world")
+    builder = DiagramBuilder()
+    plant, scene = AddMultibodyPlant(
+        MultibodyPlantConfig(time_step=TIME_STEP, discrete_contact_approximation="lagged", contact_model="point"),
+        builder,
+    )
+    several = len(worlds) > 1
+    trials_ = [
+        _add_world(plant, scenario, NOMINAL | (w or {}), f"_{k}" if several else "") for k, w in enumerate(worlds)
+    ]
     plant.Finalize()
-    desired = plant.get_desired_state_input_port(pusher_model)
+    if several:
+        _separate(plant, scene, trials_)
     if commanded is None:
-        builder.ExportInput(desired, "pusher_desired_state")
+        builder.ExportInput(
+            plant.get_desired_state_input_port(plant.GetModelInstanceByName("pusher")), "pusher_desired_state"
+        )
     else:
         source = builder.AddSystem(TrajectorySource(commanded, output_derivative_order=1))
-        if offset_input:
-            adder = builder.AddSystem(Adder(2, 4))
-            builder.Connect(source.get_output_port(), adder.get_input_port(0))
-            builder.ExportInput(adder.get_input_port(1), "pusher_offset")
-            builder.Connect(adder.get_output_port(), desired)
-        else:
-            builder.Connect(source.get_output_port(), desired)
+        for t in trials_:
+            desired = plant.get_desired_state_input_port(t.tip.model_instance())
+            if offset_input:
+                adder = builder.AddSystem(Adder(2, 4))
+                builder.Connect(source.get_output_port(), adder.get_input_port(0))
+                builder.ExportInput(adder.get_input_port(1), t.offset_port)
+                builder.Connect(adder.get_output_port(), desired)
+            else:
+                builder.Connect(source.get_output_port(), desired)
     diagram = builder.Build()
-    return diagram, plant, slider, (jx, jy), z0
+    return diagram, plant, trials_, SLIDER_HEIGHT / 2 + SUPPORT_RADIUS
+
+
+def build(scenario: Scenario, commanded=None, world: dict[str, Any] | None = None, offset_input: bool = False):
+    """The diagram of one trial (:func:`build_worlds`) in ``world``. Returns (diagram, plant,
+    slider body, pusher joints, z of the slider's centre)."""
+    diagram, plant, (trial,), z0 = build_worlds(scenario, commanded, [world], offset_input)
+    return diagram, plant, trial.slider, trial.joints, z0
 
 
 def _commanded(rows: dict[str, np.ndarray], scenario: Scenario):
@@ -318,41 +385,62 @@ def make_controller(scenario: Scenario, rows: dict[str, np.ndarray], execution: 
     return None
 
 
-def setup(scenario: Scenario, rows: dict[str, np.ndarray], world: dict[str, Any] | None = None, feedback: bool = False):
-    """A trial's simulator at t = 0, nothing simulated: the diagram of :func:`build` in
-    ``world`` (:meth:`Perturbation.draw`; None: nominal) with the pusher's commanded motion
-    (``feedback``: plus the exported ``pusher_offset`` input), the slider at the scenario's start
-    plus the world's pose offset and the pusher at the command's start. Returns (simulator,
-    diagram, plant, plant context, slider, joints, commanded path, world)."""
+def setup_worlds(
+    scenario: Scenario, rows: dict[str, np.ndarray], worlds: list[dict[str, Any] | None], feedback: bool = False
+):
+    """The simulator of one or several trials at t = 0, nothing simulated: the diagram of
+    :func:`build_worlds` in ``worlds`` (:meth:`Perturbation.draw`; None: nominal) with the
+    pusher's commanded motion (``feedback``: plus each trial's exported offset input), each
+    slider at the scenario's start plus its world's pose offset and each pusher at the command's
+    start. Returns (simulator, diagram, plant, plant context, trials, commanded path, worlds)."""
     from pydrake.math import RigidTransform, RollPitchYaw
     from pydrake.systems.analysis import Simulator
 
     path = _commanded(rows, scenario)
-    w = NOMINAL | (world or {})
-    diagram, plant, slider, (jx, jy), z0 = build(scenario, path, w, offset_input=feedback)
-    start = np.asarray(scenario.start, float) + np.asarray(w["pose_offset"], float)
+    ws = [NOMINAL | (w or {}) for w in worlds]
+    diagram, plant, trials_, z0 = build_worlds(scenario, path, ws, offset_input=feedback)
     sim = Simulator(diagram)
     ctx = sim.get_mutable_context()
     pctx = plant.GetMyMutableContextFromRoot(ctx)
-    plant.SetFreeBodyPose(pctx, slider, RigidTransform(RollPitchYaw(0, 0, start[2]), [start[0], start[1], z0]))
     p0 = path.value(0.0).ravel()
-    jx.set_translation(pctx, p0[0])
-    jy.set_translation(pctx, p0[1])
-    return sim, diagram, plant, pctx, slider, (jx, jy), path, w
+    for trial, w in zip(trials_, ws, strict=True):
+        start = np.asarray(scenario.start, float) + np.asarray(w["pose_offset"], float)
+        pose = RigidTransform(RollPitchYaw(0, 0, start[2]), [start[0], start[1], z0])
+        plant.SetFreeBodyPose(pctx, trial.slider, pose)
+        trial.joints[0].set_translation(pctx, p0[0])
+        trial.joints[1].set_translation(pctx, p0[1])
+    return sim, diagram, plant, pctx, trials_, path, ws
 
 
-def built_world(plant, pctx, slider) -> dict[str, Any]:
+def setup(scenario: Scenario, rows: dict[str, np.ndarray], world: dict[str, Any] | None = None, feedback: bool = False):
+    """One trial's simulator at t = 0 (:func:`setup_worlds`). Returns (simulator, diagram,
+    plant, plant context, slider, joints, commanded path, world)."""
+    sim, diagram, plant, pctx, (trial,), path, (w,) = setup_worlds(scenario, rows, [world], feedback)
+    return sim, diagram, plant, pctx, trial.slider, trial.joints, path, w
+
+
+def _scope(match: re.Match) -> str:
+    """A trial's scope among several ("trial_3::", "pusher_3::") as it is alone ("", "pusher::")."""
+    return "" if match.group(1) == "trial" else "pusher::"
+
+
+def built_world(plant, pctx, slider, tip=None, table=None) -> dict[str, Any]:
     """What a trial's plant holds, read back from it: each collision geometry's Coulomb friction
     (static, dynamic) by name, the slider's mass (kg), centre of mass in its frame (m), moment of
-    inertia about the vertical axis through that centre (kg m^2) and pose [x, y, theta]."""
+    inertia about the vertical axis through that centre (kg m^2) and pose [x, y, theta]. ``tip``
+    and ``table`` (a geometry id) pick the trial's pusher and table among several (default: the
+    only ones)."""
     from pydrake.math import RollPitchYaw
 
     inspector = plant.get_geometry_query_input_port().Eval(pctx).inspector()
+    tip = plant.GetBodyByName("tip") if tip is None else tip
+    tables = plant.GetCollisionGeometriesForBody(plant.world_body()) if table is None else [table]
     friction = {}
-    for body in (slider, plant.GetBodyByName("tip"), plant.world_body()):
-        for gid in plant.GetCollisionGeometriesForBody(body):
-            mu = inspector.GetProximityProperties(gid).GetProperty("material", "coulomb_friction")
-            friction[inspector.GetName(gid)] = [mu.static_friction(), mu.dynamic_friction()]
+    for gid in [*plant.GetCollisionGeometriesForBody(slider), *plant.GetCollisionGeometriesForBody(tip), *tables]:
+        mu = inspector.GetProximityProperties(gid).GetProperty("material", "coulomb_friction")
+        # the names of a trial among several carry its number in their scope: the same names as alone
+        name = "table" if gid in tables else re.sub(r"^(trial|pusher)_\d+::", _scope, inspector.GetName(gid))
+        friction[name] = [mu.static_friction(), mu.dynamic_friction()]
     inertia = slider.CalcSpatialInertiaInBodyFrame(pctx)
     com = np.asarray(inertia.get_com())
     about_com = inertia.Shift(com)  # about the centre of mass, in the body frame
@@ -380,52 +468,105 @@ def simulate(
     :func:`make_controller`, reset here) saves building the same one for every trial. The
     outcome's ``settings`` hold the drawn ``world`` and, read back from the plant at the start,
     ``world_built`` (:func:`built_world`)."""
-    from pydrake.math import RollPitchYaw
-
     ex = execution or Execution()
-    t0 = time.perf_counter()
     if controller is None:
         controller = make_controller(scenario, rows, ex)
-    else:
-        controller.reset()
-    sim, diagram, plant, pctx, slider, (jx, jy), path, w = setup(scenario, rows, world, controller is not None)
+    return simulate_worlds(scenario, rows, ex, [world], [controller])[0]
+
+
+def simulate_worlds(
+    scenario: Scenario,
+    rows: dict[str, np.ndarray],
+    execution: Execution,
+    worlds: list[dict[str, Any] | None],
+    controllers: list,
+) -> list[Outcome]:
+    """:func:`simulate` for several trials in one plant (:func:`build_worlds`), one controller
+    per world (each reset here; all None for open loop). Each outcome's ``wall_time`` is the
+    run's divided by the number of trials. If the simulation of several diverges, each trial is
+    simulated alone, so that only the trial that diverged fails."""
+    from pydrake.math import RollPitchYaw
+
+    t0 = time.perf_counter()
+    for c in controllers:
+        if c is not None:
+            c.reset()
+    feedback = controllers[0] is not None
+    sim, diagram, plant, pctx, trials_, path, ws = setup_worlds(scenario, rows, worlds, feedback)
     ctx = sim.get_mutable_context()
-    start = np.asarray(scenario.start, float) + np.asarray(w["pose_offset"], float)
-    readback = built_world(plant, pctx, slider)
-    log, tracking, penetration = [], 0.0, 0.0
+    readback = [built_world(plant, pctx, t.slider, t.tip, t.table) for t in trials_]
+    K = len(trials_)
+    logs: list[list] = [[] for _ in range(K)]
+    tracking, penetration = np.zeros(K), np.zeros(K)
+    pairs = {frozenset((t.slider.index(), t.tip.index())): k for k, t in enumerate(trials_)}
     end = path.end_time()
-    if controller is not None:
-        offset = diagram.GetInputPort("pusher_offset")
-        offset.FixValue(ctx, np.zeros(4))
-        period, n_control = controller.tracking.period, 0
+    if feedback:
+        offsets = [diagram.GetInputPort(t.offset_port) for t in trials_]
+        for port in offsets:
+            port.FixValue(ctx, np.zeros(4))
+        period, n_control = controllers[0].tracking.period, 0
     diverged = ""
     for t in np.arange(1, int(round(end / LOG_STEP)) + 1) * LOG_STEP:
         try:
-            if controller is not None:
+            if feedback:
                 while n_control * period < t - 1e-9:  # the control instants before this log time
                     t_control = max(n_control * period, ctx.get_time())
                     sim.AdvanceTo(t_control)
-                    controller.step(
-                        t_control, controller.contact_point(_measure(plant, pctx, slider, (jx, jy)), PUSHER_RADIUS)
-                    )
-                    offset.FixValue(ctx, controller.offset())
+                    for trial, c, port in zip(trials_, controllers, offsets, strict=True):
+                        c.step(
+                            t_control, c.contact_point(_measure(plant, pctx, trial.slider, trial.joints), PUSHER_RADIUS)
+                        )
+                        port.FixValue(ctx, c.offset())
                     n_control += 1
             sim.AdvanceTo(max(float(t), ctx.get_time()))
-            pose = plant.EvalBodyPoseInWorld(pctx, slider)
-            theta = RollPitchYaw(pose.rotation()).yaw_angle()
-            q = np.array([jx.get_translation(pctx), jy.get_translation(pctx)])
-            command = path.value(float(t)).ravel() + (controller.offset()[:2] if controller is not None else 0.0)
-            tracking = max(tracking, float(np.linalg.norm(q - command)))
+            command = path.value(float(t)).ravel()
+            for k, (trial, c) in enumerate(zip(trials_, controllers, strict=True)):
+                pose = plant.EvalBodyPoseInWorld(pctx, trial.slider)
+                theta = RollPitchYaw(pose.rotation()).yaw_angle()
+                jx, jy = trial.joints
+                q = np.array([jx.get_translation(pctx), jy.get_translation(pctx)])
+                tracking[k] = max(
+                    tracking[k], float(np.linalg.norm(q - (command + (c.offset()[:2] if feedback else 0.0))))
+                )
+                logs[k].append([t, *pose.translation()[:2], theta, *q])
             contacts = plant.get_contact_results_output_port().Eval(pctx)
-            for k in range(contacts.num_point_pair_contacts()):
-                info = contacts.point_pair_contact_info(k)
-                names = {plant.get_body(info.bodyA_index()).name(), plant.get_body(info.bodyB_index()).name()}
-                if names == {"slider", "tip"}:
-                    penetration = max(penetration, float(info.point_pair().depth))
-            log.append([t, *pose.translation()[:2], theta, *q])
+            for i in range(contacts.num_point_pair_contacts()):
+                info = contacts.point_pair_contact_info(i)
+                k = pairs.get(frozenset((info.bodyA_index(), info.bodyB_index())))
+                if k is not None:
+                    penetration[k] = max(penetration[k], float(info.point_pair().depth))
         except RuntimeError as exc:  # a state gone non-finite: the trial fails, the rest goes on
+            if K > 1:
+                return [
+                    simulate_worlds(scenario, rows, execution, [w], [c])[0]
+                    for w, c in zip(worlds, controllers, strict=True)
+                ]
             diverged = f"the simulation diverged at t = {t:.3f} s: {str(exc).splitlines()[0][:160]}"
             break
+    wall = (time.perf_counter() - t0) / K
+    return [
+        _outcome(
+            scenario,
+            rows,
+            execution,
+            w,
+            readback[k],
+            logs[k],
+            tracking[k],
+            penetration[k],
+            controllers[k],
+            diverged,
+            wall,
+        )
+        for k, w in enumerate(ws)
+    ]
+
+
+def _outcome(
+    scenario, rows, ex: Execution, w, readback, log, tracking, penetration, controller, diverged, wall
+) -> Outcome:
+    """One trial's :class:`Outcome` from its log (rows t, x, y, theta, x_p, y_p)."""
+    start = np.asarray(scenario.start, float) + np.asarray(w["pose_offset"], float)
     final = np.array(log[-1][1:4]) if log else np.asarray(start, float)
     planned = np.array([rows["x_s"][-1], rows["y_s"][-1], rows["theta_s"][-1]])
     err_pos = float(np.linalg.norm(final[:2] - planned[:2]))
@@ -437,9 +578,9 @@ def simulate(
         planned_pose=planned.tolist(),
         error_pos=err_pos,
         error_theta=err_th,
-        max_penetration=penetration,
-        max_tracking_error=tracking,
-        wall_time=time.perf_counter() - t0,
+        max_penetration=float(penetration),
+        max_tracking_error=float(tracking),
+        wall_time=wall,
         controller=ex.controller,
         effort=float(controller.effort) if controller is not None else 0.0,
         solve_times=list(getattr(controller, "solve_times", [])),
@@ -476,16 +617,23 @@ def trials(
     progress: bool = False,
 ) -> list[Outcome]:
     """``count`` executions of the plan, each in a world drawn from ``perturbation`` with the
-    generator seeded by ``seed`` (the same seed gives the same worlds); ``progress`` shows a bar on stderr."""
+    generator seeded by ``seed`` (the same seed gives the same worlds), simulated ``BATCH`` at a
+    time in one plant (:func:`simulate_worlds`); ``progress`` shows a bar on stderr."""
     if not (isinstance(count, int) and count >= 1):
         raise ValueError(f"trials: a count >= 1, got {count!r}")
+    ex = execution or Execution()
     worlds = draw_worlds(perturbation, count, seed)
-    if progress and count > 1:
+    controller = make_controller(scenario, rows, ex)  # built once; each trial a copy with its own state
+    chunks = [worlds[i : i + BATCH] for i in range(0, count, BATCH)]
+    if progress and len(chunks) > 1:
         from tqdm import tqdm
 
-        worlds = tqdm(worlds, desc="trials", unit="trial", file=sys.stderr, disable=None)
-    controller = make_controller(scenario, rows, execution or Execution())  # the same for every world
-    return [simulate(scenario, rows, execution, world, controller) for world in worlds]
+        chunks = tqdm(chunks, desc="trials", unit="batch", file=sys.stderr, disable=None)
+    out: list[Outcome] = []
+    for chunk in chunks:
+        controllers = [None if controller is None else copy.copy(controller) for _ in chunk]
+        out += simulate_worlds(scenario, rows, ex, chunk, controllers)
+    return out
 
 
 __all__ = [
@@ -493,12 +641,15 @@ __all__ = [
     "Outcome",
     "Perturbation",
     "build",
+    "build_worlds",
     "built_world",
     "closest_boundary_point",
     "draw_worlds",
     "contact_normals",
     "make_controller",
     "setup",
+    "setup_worlds",
     "simulate",
+    "simulate_worlds",
     "trials",
 ]
