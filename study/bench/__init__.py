@@ -482,7 +482,7 @@ def execution_section(horizons=MPC_HORIZONS) -> list[str]:
         "\n## Execution: the cost of a control step\n",
         f"The {'/'.join(EXECUTION_PLAN)} plan by Ipopt in Drake's nominal world (`study.execution.simulator.simulate`), one run "
         "per controller in turn. `build_s`: the controller's linearisation and gains; `step`: one control step "
-        f"({1e3 * period:g} ms of simulated time), for MPC building its QP, solving it and taking the move; `qp`: Clarabel's solve "
+        f"({1e3 * period:g} ms of simulated time), for MPC condensing its QP, solving it and taking the move; `qp`: DAQP's solve "
         "alone. Success rates against perturbations are in the study's report (`results/default/REPORT.md`).\n",
         *_table(out),
         "",

@@ -14,9 +14,10 @@ where ``A, B`` are the zero-order-hold discretisation of the plan's contact-mode
 contact, as in Posa et al. 2016), ``Q, R`` the tracking weights and ``P`` the time-varying
 LQR cost-to-go of the same model (:func:`study.execution.lqr.tvlqr_gains`), so that without active
 bounds the first move equals the TVLQR gain's. This is the pushing MPCC linearised about the
-plan with its complementarity fixed to the plan's contact schedule: a convex QP, solved by
-Clarabel (an interior-point method: it takes no warm start; the plan is the linearisation
-point). The first move du_0 is applied for one period; the QP's solve time is recorded. A
+plan with its complementarity fixed to the plan's contact schedule: a convex QP. It is
+condensed onto the moves (the dynamics substituted: 2H variables with bounds only, dense) and
+solved exactly by DAQP (a dual active-set method, through CasADi's ``conic``; the plan is the
+linearisation point). The first move du_0 is applied for one period; the QP's solve time is recorded. A
 failed solve applies the previous solution's next move instead and is counted.
 """
 
@@ -25,8 +26,8 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, replace
 
+import casadi as ca
 import numpy as np
-import scipy.sparse as sp
 
 from problems.fields import check_field_types
 from problems.scenario import Scenario
@@ -67,42 +68,46 @@ class MPC(TVLQR):
         super().__init__(scenario, rows, replace(tracking or Tracking(), period=self.settings.period))
         self.U_control = np.array([self.plan_at(t)[1] for t in self.times])  # u_plan at the control instants
         self._A_all, self._B_all = np.stack(self.A_d), np.stack(self.B_d)  # per instant, as one array
+        self._qps: dict[int, ca.Function] = {}  # per horizon length: the condensed QP's solver (stateless)
 
     def reset(self) -> None:
         super().reset()
         self.solve_times: list[float] = []
         self.fallbacks = 0
         self._previous: tuple[int, np.ndarray] | None = None  # (instant, moves du_0..du_{H-1})
-        self._patterns: dict[int, _QPPattern] = {}  # per horizon length: the QP's sparsity
 
     def solve(self, n: int, dx0: np.ndarray) -> tuple[np.ndarray | None, float]:
         """The QP's moves (H x 2) at control instant n from the deviation ``dx0``, or None if
-        the solver does not report a solution; and the solve time (s)."""
-        import clarabel
+        the solver does not report a solution; and the QP solver's time (s).
 
+        Condensed onto the moves ``du = [du_0; ...; du_{H-1}]``: ``dx_k = Phi_k dx0 + G_k du``
+        with ``Phi_{k+1} = A_{n+k} Phi_k`` and ``G_{k+1} = A_{n+k} G_k + [0 .. B_{n+k} .. 0]``,
+        so the cost is ``du' (sum_k G_k' W_k G_k + R) du + 2 du' sum_k G_k' W_k Phi_k dx0`` plus a
+        constant (``W_k = Q``, ``W_H = P_{n+H}``) and the bounds are bounds on du."""
         H = min(self.settings.horizon, len(self.A_d) - n)
         nx, nu = 10, 2
-        NX, NU = nx * (H + 1), nu * H
-        if H not in self._patterns:
-            self._patterns[H] = _QPPattern(H, nx, nu)
-        qp = self._patterns[H]
-        Q, R = self.tracking.Q(), self.tracking.r * np.eye(nu)
-        # cost: diag(Q, ..., Q, P_{n+H}, R, ..., R) over [dx_0..dx_H, du_0..du_{H-1}], upper triangle
-        P = qp.cost(np.concatenate([np.tile(Q.ravel(), H), self.P[n + H].ravel(), np.tile(R.ravel(), H)]))
-        # rows [0, NX): dx_0 = dx0 and A_k dx_k - dx_{k+1} + B_k du_k = 0;
-        # rows [NX, NX + 2 NU): du_k <= u_max - u_plan and -du_k <= u_max + u_plan
-        A = qp.constraints(self._A_all[n : n + H].ravel(), self._B_all[n : n + H].ravel())
+        Q = self.tracking.Q()
+        phi, G = np.eye(nx), np.zeros((nx, nu * H))
+        hess, grad = self.tracking.r * np.eye(nu * H), np.zeros(nu * H)
+        for k in range(H):
+            phi = self._A_all[n + k] @ phi
+            G = self._A_all[n + k] @ G
+            G[:, nu * k : nu * (k + 1)] += self._B_all[n + k]
+            WG = (Q if k + 1 < H else self.P[n + H]) @ G
+            hess += G.T @ WG
+            grad += WG.T @ (phi @ dx0)
         u_plan = self.U_control[n : n + H].ravel()
-        b = np.r_[dx0, np.zeros(nx * H), self.scenario.u_max - u_plan, self.scenario.u_max + u_plan]
-        settings = clarabel.DefaultSettings()
-        settings.verbose = False
-        cones = [clarabel.ZeroConeT(NX), clarabel.NonnegativeConeT(2 * NU)]
+        qp = self._qps.get(H)
+        if qp is None:
+            qp = self._qps[H] = ca.conic(
+                "mpc", "daqp", {"h": ca.Sparsity.dense(nu * H, nu * H), "a": ca.Sparsity(0, nu * H)}
+            )
         t0 = time.perf_counter()
-        solution = clarabel.DefaultSolver(P, np.zeros(NX + NU), A, b, cones, settings).solve()
+        solution = qp(h=hess, g=grad, lbx=-self.scenario.u_max - u_plan, ubx=self.scenario.u_max - u_plan)
         elapsed = time.perf_counter() - t0
-        if str(solution.status) not in ("Solved", "AlmostSolved"):
+        if not qp.stats()["success"]:
             return None, elapsed
-        return np.asarray(solution.x)[NX:].reshape(H, nu), elapsed
+        return np.asarray(solution["x"], float).reshape(H, nu), elapsed
 
     def correction(self, t: float, x_measured: np.ndarray) -> np.ndarray:
         """``u - u_plan`` (m/s^2) at time t: the QP's first move, or on a failed solve the
@@ -122,68 +127,6 @@ class MPC(TVLQR):
             du = moves[0]
         u = np.clip(u_plan + du, -self.scenario.u_max, self.scenario.u_max)
         return u - u_plan
-
-
-class _QPPattern:
-    """The sparsity of the MPC QP of horizon H, computed once: per step only the values of
-    the blocks change. Entries whose value is 0 are dropped at each step, so the matrices are
-    those :func:`scipy.sparse.csc_matrix` would build from the same triplets."""
-
-    def __init__(self, H: int, nx: int, nu: int) -> None:
-        NX, NU = nx * (H + 1), nu * H
-        self.cost_shape = (NX + NU, NX + NU)
-        self.cons_shape = (NX + 2 * NU, NX + NU)
-        sizes = [nx] * (H + 1) + [nu] * H  # the cost's square blocks along the diagonal
-        rows, cols, at = [], [], 0
-        for m in sizes:
-            i, j = np.divmod(np.arange(m * m), m)
-            rows.append(at + i)
-            cols.append(at + j)
-            at += m
-        self._cost = _CSCOrder(np.concatenate(rows), np.concatenate(cols))
-        ii, jj = np.divmod(np.arange(nx * nx), nx)  # the entries of a 10 x 10 block
-        ib, jb = np.divmod(np.arange(nx * nu), nu)  # of a 10 x 2 block
-        k = np.arange(H)[:, None]
-        parts = [  # (rows, columns, values; None: the step's A_k or B_k entries)
-            (np.arange(nx), np.arange(nx), np.ones(nx)),  # dx_0
-            ((nx * (k + 1) + ii).ravel(), (nx * k + jj).ravel(), None),  # A_k dx_k
-            (nx + np.arange(nx * H), nx + np.arange(nx * H), -np.ones(nx * H)),  # -dx_{k+1}
-            ((nx * (k + 1) + ib).ravel(), (NX + nu * k + jb).ravel(), None),  # B_k du_k
-            (NX + np.arange(NU), NX + np.arange(NU), np.ones(NU)),  # du_k
-            (NX + NU + np.arange(NU), NX + np.arange(NU), -np.ones(NU)),  # -du_k
-        ]
-        self._cons = _CSCOrder(np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]))
-        self._cons_values = np.concatenate([np.zeros(p[0].size) if p[2] is None else p[2] for p in parts])
-        ends = np.cumsum([p[0].size for p in parts])
-        self._a_slice, self._b_slice = slice(ends[0], ends[1]), slice(ends[2], ends[3])
-
-    def cost(self, blocks: np.ndarray) -> sp.csc_matrix:
-        """The upper triangle of the block-diagonal cost whose blocks' entries (row-major,
-        block after block) are ``blocks``."""
-        return self._cost.matrix(blocks, self.cost_shape, upper=True)
-
-    def constraints(self, a_blocks: np.ndarray, b_blocks: np.ndarray) -> sp.csc_matrix:
-        """The constraint matrix with the A_k and B_k entries (row-major, k after k)."""
-        vals = self._cons_values.copy()
-        vals[self._a_slice], vals[self._b_slice] = a_blocks, b_blocks
-        return self._cons.matrix(vals, self.cons_shape)
-
-
-class _CSCOrder:
-    """COO positions sorted once into compressed-column order (by column, then row)."""
-
-    def __init__(self, rows: np.ndarray, cols: np.ndarray) -> None:
-        self.order = np.lexsort((rows, cols))
-        self.rows, self.cols = rows[self.order], cols[self.order]
-        self.upper = self.rows <= self.cols
-
-    def matrix(self, values: np.ndarray, shape: tuple[int, int], upper: bool = False) -> sp.csc_matrix:
-        vals = np.asarray(values, float)[self.order]
-        keep = vals != 0
-        if upper:
-            keep &= self.upper
-        indptr = np.r_[0, np.cumsum(np.bincount(self.cols[keep], minlength=shape[1]))]
-        return sp.csc_matrix((vals[keep], self.rows[keep], indptr), shape=shape)
 
 
 __all__ = ["MPC", "MPCSettings"]
