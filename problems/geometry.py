@@ -8,6 +8,8 @@ The 2-D cross product is ``a x b = a_x b_y - a_y b_x`` (signed, positive CCW).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -140,11 +142,14 @@ def wrap_angle(angle: float) -> float:
 def closest_boundary_point(vertices: np.ndarray, point: np.ndarray) -> tuple[np.ndarray, float]:
     """The point of a polygon's boundary closest to ``point`` (same frame) and its distance (m)."""
     V = np.asarray(vertices, float)
-    best, dist = point, np.inf
-    for k in range(len(V)):
-        a, e = V[k], V[(k + 1) % len(V)] - V[k]
-        q = a + np.clip((point - a) @ e / (e @ e), 0.0, 1.0) * e
-        d = float(np.linalg.norm(point - q))
+    px, py = float(point[0]), float(point[1])
+    best, dist = np.asarray(point, float), math.inf
+    for k in range(len(V)):  # scalar arithmetic: a control step calls this, numpy's overhead dominates
+        ax, ay = float(V[k, 0]), float(V[k, 1])
+        ex, ey = float(V[(k + 1) % len(V), 0]) - ax, float(V[(k + 1) % len(V), 1]) - ay
+        s = min(max(((px - ax) * ex + (py - ay) * ey) / (ex * ex + ey * ey), 0.0), 1.0)
+        qx, qy = ax + s * ex, ay + s * ey
+        d = math.sqrt((px - qx) ** 2 + (py - qy) ** 2)
         if d < dist:
-            best, dist = q, d
+            best, dist = np.array([qx, qy]), d
     return best, dist

@@ -42,6 +42,7 @@ the correction ``u - u_plan``, so with zero gains it is the open-loop command ex
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 
@@ -192,6 +193,7 @@ class TVLQR:
         self.scenario = scenario
         self.tracking = tr = tracking or Tracking()
         self.t_plan, self.X_plan, self.U_plan, self.mode_plan = plan_arrays(rows)
+        self._t_rows = [float(t) for t in self.t_plan]  # for bisect: row lookups without numpy's overhead
         self._q = CubicHermiteSpline(self.t_plan, self.X_plan[:, 0:5], self.X_plan[:, 5:10], axis=0)
         self._plan_memo: tuple[float, tuple[np.ndarray, np.ndarray, int]] | None = None
         self._v = self._q.derivative()
@@ -267,16 +269,16 @@ class TVLQR:
     def offset(self) -> np.ndarray:
         """The pusher command's offset from the plan's path for the coming period:
         [dx, dy, dvx, dvy] (m, m/s)."""
-        return np.r_[self.dp, self.dv]
+        return np.concatenate((self.dp, self.dv))
 
     def row_at(self, t: float) -> int:
         """The last plan row at or before time t (clipped to the plan)."""
-        return int(np.clip(np.searchsorted(self.t_plan, t, side="right") - 1, 0, len(self.t_plan) - 1))
+        return min(max(bisect.bisect_right(self._t_rows, t) - 1, 0), len(self._t_rows) - 1)
 
     def plan_at(self, t: float) -> tuple[np.ndarray, np.ndarray, int]:
         """Planned state (Hermite in time between rows), control (its pusher acceleration) and
         mode at time t."""
-        t = float(np.clip(t, self.t_plan[0], self.t_plan[-1]))
+        t = min(max(float(t), self._t_rows[0]), self._t_rows[-1])
         if self._plan_memo is not None and self._plan_memo[0] == t:  # a control step asks 2-3 times
             x, u, mode = self._plan_memo[1]
             return x.copy(), u.copy(), mode
@@ -300,7 +302,7 @@ class TVLQR:
         if t >= self.t_plan[-1]:
             return np.zeros(2)
         n, u_plan, dx = self.deviation(t, x_measured)
-        u = np.clip(u_plan - self.K[n] @ dx, -self.scenario.u_max, self.scenario.u_max)
+        u = np.minimum(np.maximum(u_plan - self.K[n] @ dx, -self.scenario.u_max), self.scenario.u_max)
         return u - u_plan
 
     def contact_point(self, x: np.ndarray, radius: float) -> np.ndarray:
@@ -356,7 +358,7 @@ class TVLQR:
             k, _, dx = self.deviation(t, x)
             f_side = -float((self.K_corner[k] @ dx[[0, 1, 2, 5, 6, 7]])[0])  # the slider's deviation
             cap = self.scenario.mu_pusher * max(self.push_force[k], FORCE_ON)
-            v_side = self.tracking.corner_speed * float(np.clip(f_side / cap, -1.0, 1.0))
+            v_side = self.tracking.corner_speed * min(max(f_side / cap, -1.0), 1.0)
             self.slip += v_side * self.tracking.period
             self.dp = (self.dp @ n) * n + ((x[3:5] - x_plan[3:5]) @ across + self.slip) * across
             self.dv = (self.dv @ n) * n + ((x[8:10] - x_plan[8:10]) @ across + v_side) * across

@@ -125,7 +125,7 @@ class MPC(TVLQR):
         else:
             self._previous = (n, moves)
             du = moves[0]
-        u = np.clip(u_plan + du, -self.scenario.u_max, self.scenario.u_max)
+        u = np.minimum(np.maximum(u_plan + du, -self.scenario.u_max), self.scenario.u_max)
         return u - u_plan
 
 

@@ -359,16 +359,21 @@ def _measure(plant, pctx, slider, joints) -> np.ndarray:
     pose = plant.EvalBodyPoseInWorld(pctx, slider)
     vel = plant.EvalBodySpatialVelocityInWorld(pctx, slider)
     jx, jy = joints
-    return np.r_[
-        pose.translation()[:2],
-        RollPitchYaw(pose.rotation()).yaw_angle(),
-        jx.get_translation(pctx),
-        jy.get_translation(pctx),
-        vel.translational()[:2],
-        vel.rotational()[2],
-        jx.get_translation_rate(pctx),
-        jy.get_translation_rate(pctx),
-    ]
+    (x, y), (vx, vy), omega = pose.translation()[:2], vel.translational()[:2], vel.rotational()[2]
+    return np.array(
+        [
+            x,
+            y,
+            RollPitchYaw(pose.rotation()).yaw_angle(),
+            jx.get_translation(pctx),
+            jy.get_translation(pctx),
+            vx,
+            vy,
+            omega,
+            jx.get_translation_rate(pctx),
+            jy.get_translation_rate(pctx),
+        ]
+    )
 
 
 def make_controller(scenario: Scenario, rows: dict[str, np.ndarray], execution: Execution):
