@@ -316,8 +316,25 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     )
     write_outputs(rec, out, figure=not args.no_figure)
     print(rec.summary())
+    if rec.success and rec.faithful is False:
+        print(_unfaithful_note(rec, args.transcription))
     print(f"wrote {out}/")
     return 0 if rec.success else 1
+
+
+def _unfaithful_note(rec, transcription: str) -> str:
+    """What a valid but not faithful plan means, and the flag that gives a faithful one."""
+    import math
+
+    from study.verdict.validate import FIDELITY_POS, FIDELITY_THETA
+
+    m = rec.metrics
+    fix = "" if transcription == "collocation" else "; `--transcription collocation` refines its mesh until it is"
+    return (
+        f"note: valid, not faithful: the slider replayed under the plan's forces ends "
+        f"{1e3 * m['drift_pos']:.2f} mm / {math.degrees(m['drift_theta']):.2f} deg from the plan "
+        f"(faithful: within {1e3 * FIDELITY_POS:g} mm / {math.degrees(FIDELITY_THETA):g} deg){fix}"
+    )
 
 
 def _cmd_study(args: argparse.Namespace) -> int:

@@ -19,6 +19,9 @@ def seed_out(tmp_path_factory):
     out = tmp_path_factory.mktemp("cli") / "o"
     r = run("solve", "seed", "--solver", "ipopt", "--out", str(out))
     assert r.returncode == 0, r.stdout + r.stderr
+    # the Euler plan drifts: the user is told so, and which flag gives a faithful plan
+    assert "faithful=False" in r.stdout and "note: valid, not faithful" in r.stdout, r.stdout
+    assert "--transcription collocation" in r.stdout
     return out
 
 
