@@ -259,6 +259,9 @@ class TVLQR:
         self.K_corner, _ = tvlqr_gains(A_d, B_d, Q, tr.corner_r * np.eye(1), tr.final_factor * Q)
 
     def reset(self) -> None:
+        """A trial's state, new. Trials run on shallow copies of one built controller
+        (:func:`study.execution.simulator.trials`), so everything a step changes is set here and
+        replaced, never changed in place."""
         self.dp = np.zeros(2)  # the command's offset from the plan's pusher path (m, m/s)
         self.dv = np.zeros(2)
         self._at_corner = False

@@ -71,6 +71,7 @@ class MPC(TVLQR):
         self._qps: dict[int, ca.Function] = {}  # per horizon length: the condensed QP's solver (stateless)
 
     def reset(self) -> None:
+        """A trial's state, new (:meth:`TVLQR.reset`); the condensed QPs' solvers are stateless and shared."""
         super().reset()
         self.solve_times: list[float] = []
         self.fallbacks = 0
