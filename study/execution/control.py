@@ -193,7 +193,6 @@ class TVLQR:
         self.scenario = scenario
         self.tracking = tr = tracking or Tracking()
         self.t_plan, self.X_plan, self.U_plan, self.mode_plan = plan_arrays(rows)
-        self._t_rows = [float(t) for t in self.t_plan]  # for bisect: row lookups without numpy's overhead
         self._q = CubicHermiteSpline(self.t_plan, self.X_plan[:, 0:5], self.X_plan[:, 5:10], axis=0)
         self._plan_memo: tuple[float, tuple[np.ndarray, np.ndarray, int]] | None = None
         self._v = self._q.derivative()
@@ -276,12 +275,12 @@ class TVLQR:
 
     def row_at(self, t: float) -> int:
         """The last plan row at or before time t (clipped to the plan)."""
-        return min(max(bisect.bisect_right(self._t_rows, t) - 1, 0), len(self._t_rows) - 1)
+        return min(max(bisect.bisect_right(self.t_plan, t) - 1, 0), len(self.t_plan) - 1)
 
     def plan_at(self, t: float) -> tuple[np.ndarray, np.ndarray, int]:
         """Planned state (Hermite in time between rows), control (its pusher acceleration) and
         mode at time t."""
-        t = min(max(float(t), self._t_rows[0]), self._t_rows[-1])
+        t = min(max(float(t), float(self.t_plan[0])), float(self.t_plan[-1]))
         if self._plan_memo is not None and self._plan_memo[0] == t:  # a control step asks 2-3 times
             x, u, mode = self._plan_memo[1]
             return x.copy(), u.copy(), mode
