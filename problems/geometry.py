@@ -141,12 +141,11 @@ def wrap_angle(angle: float) -> float:
 
 def closest_boundary_point(vertices: np.ndarray, point: np.ndarray) -> tuple[np.ndarray, float]:
     """The point of a polygon's boundary closest to ``point`` (same frame) and its distance (m)."""
-    V = np.asarray(vertices, float)
+    V = np.asarray(vertices, float).tolist()
     px, py = float(point[0]), float(point[1])
     best, dist = np.asarray(point, float), math.inf
-    for k in range(len(V)):  # scalar arithmetic: a control step calls this, numpy's overhead dominates
-        ax, ay = float(V[k, 0]), float(V[k, 1])
-        ex, ey = float(V[(k + 1) % len(V), 0]) - ax, float(V[(k + 1) % len(V), 1]) - ay
+    for (ax, ay), (bx, by) in zip(V, V[1:] + V[:1]):  # scalar arithmetic: a control step calls this
+        ex, ey = bx - ax, by - ay
         s = min(max(((px - ax) * ex + (py - ay) * ey) / (ex * ex + ey * ey), 0.0), 1.0)
         qx, qy = ax + s * ex, ay + s * ey
         d = math.sqrt((px - qx) ** 2 + (py - qy) ** 2)

@@ -81,22 +81,22 @@ class MPC(TVLQR):
         """The QP's moves (H x 2) at control instant n from the deviation ``dx0``, or None if
         the solver does not report a solution; and the QP solver's time (s).
 
-        Condensed onto the moves ``du = [du_0; ...; du_{H-1}]``: ``dx_k = Phi_k dx0 + G_k du``
-        with ``Phi_{k+1} = A_{n+k} Phi_k`` and ``G_{k+1} = A_{n+k} G_k + [0 .. B_{n+k} .. 0]``,
-        so the cost is ``du' (sum_k G_k' W_k G_k + R) du + 2 du' sum_k G_k' W_k Phi_k dx0`` plus a
-        constant (``W_k = Q``, ``W_H = P_{n+H}``) and the bounds are bounds on du."""
+        Condensed onto the moves ``du = [du_0; ...; du_{H-1}]``: ``dx_k = z_k + G_k du`` with the
+        free response ``z_{k+1} = A_{n+k} z_k`` (``z_0 = dx0``) and ``G_{k+1} = A_{n+k} G_k +
+        [0 .. B_{n+k} .. 0]``, so the cost is ``du' (sum_k G_k' W_k G_k + R) du + 2 du' sum_k G_k' W_k z_k``
+        plus a constant (``W_k = Q``, ``W_H = P_{n+H}``) and the bounds are bounds on du."""
         H = min(self.settings.horizon, len(self.A_d) - n)
         nx, nu = 10, 2
         Q = self.tracking.Q()
-        phi, G = np.eye(nx), np.zeros((nx, nu * H))
+        z, G = np.asarray(dx0, float), np.zeros((nx, nu * H))
         hess, grad = self.tracking.r * np.eye(nu * H), np.zeros(nu * H)
         for k in range(H):
-            phi = self._A_all[n + k] @ phi
+            z = self._A_all[n + k] @ z
             G = self._A_all[n + k] @ G
             G[:, nu * k : nu * (k + 1)] += self._B_all[n + k]
             WG = (Q if k + 1 < H else self.P[n + H]) @ G
             hess += G.T @ WG
-            grad += WG.T @ (phi @ dx0)
+            grad += WG.T @ z
         u_plan = self.U_control[n : n + H].ravel()
         qp = self._qps.get(H)
         if qp is None:
