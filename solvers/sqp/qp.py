@@ -301,9 +301,15 @@ class ClarabelQP:
 
     def __init__(self, pattern: Pattern, settings: dict | None = None) -> None:
         self.pat = pattern
-        self.settings = {"verbose": False, "tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9} | dict(
-            settings or {}
-        )
+        # without iterative refinement an interior-point iteration costs half as much, and the
+        # solves still meet these tolerances (docs/decisions/sqp.md)
+        self.settings = {
+            "verbose": False,
+            "tol_gap_abs": 1e-9,
+            "tol_gap_rel": 1e-9,
+            "tol_feas": 1e-9,
+            "iterative_refinement_enable": False,
+        } | dict(settings or {})
         self._elastic_cache: dict = {}
 
     def solve(self, p_data, q, jac_data, lg, ug, lx, ux, *, elastic=False, rho=0.0, eps=None, warm=None) -> QPResult:
