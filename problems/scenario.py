@@ -6,7 +6,8 @@ The key names below are a contract (tests and users rely on them)::
     [slider]   vertices (m, CCW, CoM at origin), mass (kg), inertia (kg m^2, optional),
                support_points (m, optional), support_loads (N, optional)
     [friction] table, pusher            (Coulomb coefficients, >= 0)
-    [pusher]   start (m, world), u_max (m/s^2 per axis)
+    [pusher]   start (m, world, its centre), u_max (m/s^2 per axis), radius (m, optional, default 0:
+               the paper's point pusher; a disk of this radius otherwise)
     [task]     start, goal (x, y, theta), goal_tolerance, rest_at_goal, horizon (s), knots
     [cost]     Q (3 weights on the slider pose error), R (2 weights on u)
 
@@ -34,7 +35,7 @@ _SCHEMA: dict[str, dict[str, bool] | None] = {
     "description": None,
     "slider": {"vertices": True, "mass": True, "inertia": False, "support_points": False, "support_loads": False},
     "friction": {"table": True, "pusher": True},
-    "pusher": {"start": True, "u_max": True},
+    "pusher": {"start": True, "u_max": True, "radius": False},
     "task": {
         "start": True,
         "goal": True,
@@ -53,6 +54,7 @@ MAX_POINTS = 64  # vertices or support points: each adds rows at every knot
 MASS_RANGE = (1e-3, 1e3)  # kg
 FRICTION_RANGE = (0.0, 3.0)  # Coulomb coefficients
 U_MAX_RANGE = (1e-3, 1e3)  # m/s^2
+RADIUS_RANGE = (0.0, 0.05)  # m, the pusher's radius (0: a point)
 HORIZON_RANGE = (1e-2, 600.0)  # s
 MAX_TURN = 2 * math.pi  # rad, |goal angle - start angle|
 CENTROID_TOL = 1e-4  # relative to the polygon's size: hand-typed coordinates are a few um off (centroid, support points, centre of pressure)
@@ -85,6 +87,7 @@ class Scenario:
     knots: int
     Q: tuple[float, float, float]
     R: tuple[float, float]
+    pusher_radius: float = 0.0  # m: the pusher is a disk of this radius (0: the paper's point)
     description: str = ""
     source: str = field(default="", compare=False)
 
@@ -107,6 +110,8 @@ class Scenario:
         """Plain-JSON form of the resolved scenario."""
         d = asdict(self)
         d.pop("source")
+        if not d["pusher_radius"]:  # the point pusher's form is the one without the field
+            d.pop("pusher_radius")
         return {k: (list(map(list, v)) if k in ("vertices", "support_points") else v) for k, v in d.items()}
 
 
@@ -122,7 +127,8 @@ def _to_raw(d: dict[str, Any]) -> dict[str, Any]:
             "support_loads": list(d["support_loads"]),
         },
         "friction": {"table": d["mu_table"], "pusher": d["mu_pusher"]},
-        "pusher": {"start": list(d["pusher_start"]), "u_max": d["u_max"]},
+        "pusher": {"start": list(d["pusher_start"]), "u_max": d["u_max"]}
+        | ({"radius": d["pusher_radius"]} if d.get("pusher_radius") else {}),
         "task": {
             "start": list(d["start"]),
             "goal": list(d["goal"]),
@@ -226,6 +232,7 @@ def validate(raw: dict[str, Any], source: str = "") -> Scenario:
     p = raw["pusher"]
     pusher_start = _vec(p["start"], "pusher.start", 2)
     u_max = _num(p["u_max"], "pusher.u_max", within=U_MAX_RANGE, unit="m/s^2")
+    radius = _num(p.get("radius", 0.0), "pusher.radius", within=RADIUS_RANGE, unit="m")
     t = raw["task"]
     start = _vec(t["start"], "task.start", 3)
     goal = _vec(t["goal"], "task.goal", 3)
@@ -245,8 +252,14 @@ def validate(raw: dict[str, Any], source: str = "") -> Scenario:
 
     sp = np.array(pusher_start)
     rel = geo.rot(start[2]).T @ (sp - np.array(start[:2]))
-    if geo.point_polygon_signed_distance(rel, v) < 0:
+    clearance = geo.point_polygon_signed_distance(rel, v)
+    if clearance < 0:
         raise ScenarioError("pusher.start: the pusher starts inside the slider; move it outside the polygon")
+    if clearance < radius:
+        raise ScenarioError(
+            f"pusher.start: the pusher's centre is {clearance:g} m from the slider, less than its radius "
+            f"{radius:g} m; move it at least pusher.radius outside the polygon"
+        )
     _reachable(vertices, pusher_start, start, goal, u_max, horizon, mu_t)
     desc = raw.get("description", "")
     if not isinstance(desc, str):
@@ -271,6 +284,7 @@ def validate(raw: dict[str, Any], source: str = "") -> Scenario:
         knots=knots,
         Q=q,  # type: ignore[arg-type]
         R=rr,  # type: ignore[arg-type]
+        pusher_radius=radius,
         source=source,
     )
 

@@ -24,12 +24,13 @@ GAMMA_FLOOR = 1e-3  # m/s, smallest start value of the complementarity friction'
 
 
 def _behind_point(model: SliderModel, direction_body: np.ndarray) -> np.ndarray:
-    """Boundary point of the polygon along ``-direction_body`` from the centre of mass (m)."""
+    """Boundary point of the polygon along ``-direction_body`` from the centre of mass (m), or
+    for a pusher of radius r the centre of the disk touching the polygon there."""
     ray = -direction_body / np.linalg.norm(direction_body)
-    rho = min(
-        float(model.n[k] @ model.V[k]) / float(model.n[k] @ ray) for k in range(model.M) if model.n[k] @ ray > 1e-12
+    rho, k = min(
+        (float(model.n[k] @ model.V[k]) / float(model.n[k] @ ray), k) for k in range(model.M) if model.n[k] @ ray > 1e-12
     )
-    return rho * ray
+    return rho * ray + model.radius * model.n[k] if model.radius else rho * ray
 
 
 def slider_and_pusher_path(model: SliderModel, times: np.ndarray | None = None) -> np.ndarray:

@@ -21,6 +21,18 @@ where ``F_B = sum_k (-lambda_k n_k + f_k t_k)`` is the pusher force in B on side
 at the pusher's body-frame position ``p_B = R^T (p - s)``. The seed wrote
 ``|r x F|`` and ``r_perp |theta_dot|``, which lose the sign of the torque and of the
 rotational velocity; here both are signed.
+
+Pusher radius r (``[pusher] radius``, default 0: the paper's point). The pusher is a disk of
+radius r that translates without turning; ``p`` is its centre. On side k it touches the side at
+``p_B - r n_k``, so (with ``t_k . J n_k = 1`` and ``n_k x t_k = 1`` for the outward normal
+``n_k = (t_ky, -t_kx)`` of a CCW polygon):
+
+* the clearance from side k's line is ``d_k = n_k . (p_B - v_k) - r``;
+* the disk's surface slides along the side at ``w_k = t_k . dp_B/dt + r omega`` (a disk whose
+  centre is fixed in B slides when B turns);
+* the moment about the centre of mass is ``(p_B - r n_k) x F_k = p_B x F_k - r f_k``.
+
+With r = 0 the expressions are the point pusher's, term for term.
 """
 
 from __future__ import annotations
@@ -64,6 +76,7 @@ class SliderModel:
         self.I = scenario.inertia
         self.mu_t = scenario.mu_table
         self.mu_p = scenario.mu_pusher
+        self.radius = float(getattr(scenario, "pusher_radius", 0.0))  # m
         self.M = len(self.V)  # sides
         self.S = len(self.r)  # support points
 
@@ -77,9 +90,10 @@ class SliderModel:
         return rot(x[2]).T @ (x[PUSHER_VEL] - x[5:7]) - x[7] * (J @ self.pusher_in_body(x))
 
     def side_coordinates(self, x: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
-        """Per side k: signed distance to its line ``d_k = n_k.(p_B - v_k)`` (m, > 0 outside),
-        coordinate along it from its midpoint ``c_k = t_k.(p_B - v_k) - L_k/2`` (m), and the
-        tangential sliding velocity ``w_k = t_k . dp_B/dt`` (m/s)."""
+        """Per side k: the pusher's clearance from its line ``d_k = n_k.(p_B - v_k) - r`` (m, > 0
+        outside), coordinate along it from its midpoint ``c_k = t_k.(p_B - v_k) - L_k/2`` (m), and
+        the tangential sliding velocity of the pusher's surface ``w_k = t_k . dp_B/dt + r omega``
+        (m/s); r is the pusher's radius (module docstring)."""
         pb = self.pusher_in_body(x)
         vb = self.pusher_velocity_in_body(x)
         d, c, w = [], [], []
@@ -88,6 +102,9 @@ class SliderModel:
             d.append(ca.dot(ca.DM(self.n[k]), rel))
             c.append(ca.dot(ca.DM(self.t[k]), rel) - self.L[k] / 2)
             w.append(ca.dot(ca.DM(self.t[k]), vb))
+            if self.radius:  # the disk's surface, not its centre (the point pusher: no terms)
+                d[-1] = d[-1] - self.radius
+                w[-1] = w[-1] + self.radius * x[7]
         return ca.vertcat(*d), ca.vertcat(*c), ca.vertcat(*w)
 
     def push_force_body(self, lam: ca.SX, ft: ca.SX) -> ca.SX:
@@ -115,6 +132,8 @@ class SliderModel:
         fb = self.push_force_body(lam, ft)
         force = R @ fb
         torque = cross(self.pusher_in_body(x), fb)
+        if self.radius:  # each side's force acts at p_B - r n_k (module docstring)
+            torque = torque - self.radius * ca.sum1(ft)
         for i in range(self.S):
             fi = -self.mu_t * self.N[i] * fdir[i, :].T
             force = force + fi

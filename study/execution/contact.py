@@ -11,8 +11,21 @@ import numpy as np
 from problems import geometry as geo
 from problems.scenario import Scenario
 
-PUSHER_RADIUS = 2e-3  # m, the executed sphere
+PUSHER_RADIUS = 2e-3  # m, the executed sphere of a plan whose pusher is a point
 FORCE_ON = 1e-2  # N: a planned normal force above this marks the side in contact
+
+
+def sphere_radius(scenario: Scenario) -> float:
+    """The executed sphere's radius (m): the plan's pusher radius, or ``PUSHER_RADIUS`` when the
+    plan's pusher is the paper's point."""
+    return float(scenario.pusher_radius) or PUSHER_RADIUS
+
+
+def plan_offset(scenario: Scenario) -> float:
+    """How far out along :func:`contact_normals` the sphere's centre sits from the plan's pusher
+    point (m): ``PUSHER_RADIUS`` for a point pusher (the point is where the sphere touches), 0 for
+    a pusher of the model's own radius (the plan's point is the centre)."""
+    return 0.0 if scenario.pusher_radius else PUSHER_RADIUS
 
 
 def contact_normals(scenario: Scenario, rows: dict[str, np.ndarray]) -> np.ndarray:
@@ -58,4 +71,4 @@ def contact_normals(scenario: Scenario, rows: dict[str, np.ndarray]) -> np.ndarr
     return out
 
 
-__all__ = ["FORCE_ON", "PUSHER_RADIUS", "contact_normals"]
+__all__ = ["FORCE_ON", "PUSHER_RADIUS", "contact_normals", "plan_offset", "sphere_radius"]

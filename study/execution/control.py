@@ -56,7 +56,7 @@ from problems.geometry import closest_boundary_point, wrap_angle
 from problems.pushing.friction import SPEED_SMOOTHING
 from problems.pushing.model import J, SliderModel, cross, rot
 from problems.scenario import Scenario
-from study.execution.contact import FORCE_ON, PUSHER_RADIUS, contact_normals
+from study.execution.contact import FORCE_ON, contact_normals, plan_offset
 from study.execution.lqr import tvlqr_gains
 
 FREE, STICK = 0, 1  # modes
@@ -371,7 +371,7 @@ class TVLQR:
             on_slider = _rot(th_plan).T @ (x_plan[3:5] - x_plan[0:2])  # the plan's pusher point, body frame
             normal = self.normals[:, row]
             self.dp = (
-                x[0:2] + _rot(th) @ on_slider - x_plan[3:5] + PUSHER_RADIUS * (_rot(th - th_plan) @ normal - normal)
+                x[0:2] + _rot(th) @ on_slider - x_plan[3:5] + plan_offset(self.scenario) * (_rot(th - th_plan) @ normal - normal)
             )
             self.dv = np.zeros(2)
         self._at_corner = at_corner

@@ -9,7 +9,8 @@ inertia and friction coefficients, and the pusher's commanded motion:
   table's Coulomb friction (static = dynamic = ``mu_table``). The normal loads of more than
   three supports are statically indeterminate; the simulator's point-contact compliance
   decides them, not the scenario's ``support_loads``.
-* **Pusher**: a sphere of radius ``PUSHER_RADIUS`` at the prism's mid-height on two
+* **Pusher**: a sphere of the plan's pusher radius (``PUSHER_RADIUS`` for the paper's point
+  pusher; :func:`study.execution.contact.sphere_radius`) at the prism's mid-height on two
   prismatic joints (x, y) in the table plane, each actuated by a stiff PD controller
   (``PUSHER_GAINS``, implicit in the discrete solver) that follows the commanded position
   and velocity; pusher-slider friction ``mu_pusher``.
@@ -20,8 +21,9 @@ inertia and friction coefficients, and the pusher's commanded motion:
 
 Controller ``open-loop``: the commanded pusher motion is the plan's, a cubic Hermite
 through the pusher positions and velocities of the plan's rows (knots, and midpoints
-with collocation), with the sphere's centre a radius out from the plan's pusher point (the
-plan's point is where the sphere touches the slider). Controller ``tvlqr``
+with collocation); for a point pusher the sphere's centre sits a radius out from the plan's
+pusher point (the plan's point is where the sphere touches the slider), for a disk pusher on
+it (:func:`study.execution.contact.plan_offset`). Controller ``tvlqr``
 (:mod:`study.execution.control`): the same curve plus the time-varying LQR correction computed from
 the measured state at its control period. Controller ``mpc``
 (:mod:`study.execution.mpc`): the same, the correction a receding-horizon QP's first move. Success:
@@ -43,7 +45,7 @@ import numpy as np
 from problems.fields import check_field_types
 from problems.geometry import closest_boundary_point, wrap_angle
 from problems.scenario import Scenario
-from study.execution.contact import PUSHER_RADIUS, contact_normals
+from study.execution.contact import contact_normals, plan_offset, sphere_radius
 
 TIME_STEP = 5e-4  # s: at 1 ms the contact-rich pushes differ (docs/execution.md, "Time step")
 SLIDER_HEIGHT = 0.02  # m, the prism the polygon is extruded to
@@ -243,13 +245,13 @@ def _add_world(plant, scenario: Scenario, w: dict[str, Any], suffix: str) -> _Tr
         plant.world_body(), RigidTransform([0.0, 0.0, -0.5]), Box(20.0, 20.0, 1.0), f"table{suffix}", table
     )
     pusher_model = plant.AddModelInstance(f"pusher{suffix}")
-    small = SpatialInertia.SolidSphereWithMass(PUSHER_MASS, PUSHER_RADIUS)
+    small = SpatialInertia.SolidSphereWithMass(PUSHER_MASS, sphere_radius(scenario))
     carriage = plant.AddRigidBody("carriage", pusher_model, small)
     tip = plant.AddRigidBody("tip", pusher_model, small)
     jx = plant.AddJoint(PrismaticJoint("px", plant.world_frame(), carriage.body_frame(), [1.0, 0.0, 0.0], damping=0.0))
     jy = plant.AddJoint(PrismaticJoint("py", carriage.body_frame(), tip.body_frame(), [0.0, 1.0, 0.0], damping=0.0))
     plant.RegisterCollisionGeometry(
-        tip, RigidTransform([0.0, 0.0, z0]), Sphere(PUSHER_RADIUS), "pusher", CoulombFriction(mu_p, mu_p)
+        tip, RigidTransform([0.0, 0.0, z0]), Sphere(sphere_radius(scenario)), "pusher", CoulombFriction(mu_p, mu_p)
     )
     for j in (jx, jy):
         act = plant.AddJointActuator(f"{j.name()}_motor", j)
@@ -344,7 +346,7 @@ def _commanded(rows: dict[str, np.ndarray], scenario: Scenario):
     t = np.asarray(rows["t"], float)
     p = np.vstack([rows["x_p"], rows["y_p"]])
     v = np.vstack([rows["vx_p"], rows["vy_p"]])
-    p = p + PUSHER_RADIUS * contact_normals(scenario, rows)
+    p = p + plan_offset(scenario) * contact_normals(scenario, rows)
     t = np.r_[t, t[-1] + SETTLE]
     p = np.c_[p, p[:, -1]]
     v = np.c_[v, np.zeros(2)]
@@ -519,7 +521,7 @@ def simulate_worlds(
                     sim.AdvanceTo(t_control)
                     for trial, c, port in zip(trials_, controllers, offsets, strict=True):
                         c.step(
-                            t_control, c.contact_point(_measure(plant, pctx, trial.slider, trial.joints), PUSHER_RADIUS)
+                            t_control, c.contact_point(_measure(plant, pctx, trial.slider, trial.joints), plan_offset(scenario))
                         )
                         port.FixValue(ctx, c.offset())
                     n_control += 1
@@ -597,7 +599,7 @@ def _outcome(
             "time_step_s": TIME_STEP,
             "slider_height_m": SLIDER_HEIGHT,
             "support_radius_m": SUPPORT_RADIUS,
-            "pusher_radius_m": PUSHER_RADIUS,
+            "pusher_radius_m": sphere_radius(scenario),
             "pusher_gains": list(PUSHER_GAINS),
             "penetration_tol_m": PENETRATION_TOL,
             "settle_s": SETTLE,

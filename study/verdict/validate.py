@@ -67,15 +67,19 @@ def contact_metrics(
     scenario, X: np.ndarray, lam: np.ndarray, ft: np.ndarray, h: float, XF: np.ndarray | None = None
 ) -> dict[str, float]:
     """Penetration (at every state of ``X``), force-at-a-distance, cone and slip violations
-    (at the states ``XF`` where the forces act, default ``X``) recomputed in numpy."""
+    (at the states ``XF`` where the forces act, default ``X``) recomputed in numpy. A pusher of
+    radius r penetrates when its centre is closer than r to the polygon, touches a side at
+    distance r, and slides on it at ``t_k . dp_B/dt + r omega`` (:mod:`problems.pushing.model`)."""
     V = np.asarray(scenario.vertices, float)
     t, n, length = geo.side_frames(V)
+    r = float(getattr(scenario, "pusher_radius", 0.0))
     K = len(lam)
     sd = geo.point_polygon_signed_distance(contact_points_body(X), V)
-    out = {"penetration": float(max(0.0, -sd.min()))}
+    out = {"penetration": float(max(0.0, r - sd.min()))}
     X = X if XF is None else XF
     pb = contact_points_body(X)
     dist = np.stack([geo.point_segment_distance(pb[:K], V[k], V[(k + 1) % len(V)]) for k in range(len(V))], 1)
+    dist = np.abs(dist - r)  # from touching: the disk's surface on the side
     out["force_gap"] = float(np.max(np.abs(lam) * dist, initial=0.0))
     out["cone"] = float(max(np.max(np.abs(ft) - scenario.mu_pusher * lam, initial=0.0), np.max(-lam, initial=0.0), 0.0))
     slip = []
@@ -83,7 +87,7 @@ def contact_metrics(
         x = X[j]
         R = geo.rot(x[2])
         vb = R.T @ (x[8:10] - x[5:7]) - x[7] * np.array([-pb[j, 1], pb[j, 0]])
-        slip.append(np.abs(t @ vb))
+        slip.append(np.abs(t @ vb + r * x[7]))
     out["slip"] = float(np.max(np.abs(lam) * np.array(slip) * h, initial=0.0)) if K else 0.0
     out["max_normal_force"] = float(np.max(lam, initial=0.0))
     return out
@@ -92,6 +96,21 @@ def contact_metrics(
 def contact_points_body(X: np.ndarray) -> np.ndarray:
     """Pusher position in the slider frame, p_B = R(theta)^T (p - s), per row of X (m)."""
     return np.array([geo.rot(x[2]).T @ (x[3:5] - x[0:2]) for x in X]).reshape(-1, 2)
+
+
+def force_points_body(scenario, X: np.ndarray, lam: np.ndarray, ft: np.ndarray) -> np.ndarray:
+    """A point in the slider frame at which the pusher's force F_B has its moment (m): the
+    pusher's position, or for a pusher of radius r the point ``p_B + delta`` with
+    ``delta x F_B = -r sum_k f_k`` (the moment of the forces at ``p_B - r n_k``,
+    :mod:`problems.pushing.model`), ``delta`` perpendicular to F_B (0 where F_B = 0)."""
+    pb = contact_points_body(X)
+    r = float(getattr(scenario, "pusher_radius", 0.0))
+    if not r:
+        return pb
+    fb = push_forces_body(scenario, lam, ft)
+    f2 = np.sum(fb**2, axis=1)
+    scale = np.divide(-r * np.sum(ft, axis=1), f2, out=np.zeros_like(f2), where=f2 > 1e-24)
+    return pb + scale[:, None] * np.c_[fb[:, 1], -fb[:, 0]]
 
 
 def push_forces_body(scenario, lam: np.ndarray, ft: np.ndarray) -> np.ndarray:
@@ -107,10 +126,13 @@ def replay_plan(scenario, traj: dict[str, Any]) -> np.ndarray:
 
     X, lam, ft = traj["X"], traj["lam"], traj["ft"]
     fb = push_forces_body(scenario, lam, ft)
-    pb = contact_points_body(traj["XF"])
+    pb = force_points_body(scenario, traj["XF"], lam, ft)
     mid = None
     if traj["interpolation"] == "quadratic":
-        mid = (push_forces_body(scenario, traj["lam_c"], traj["ft_c"]), contact_points_body(traj["XC"]))
+        mid = (
+            push_forces_body(scenario, traj["lam_c"], traj["ft_c"]),
+            force_points_body(scenario, traj["XC"], traj["lam_c"], traj["ft_c"]),
+        )
     return replay(scenario, traj["t"], X, fb, pb, traj["interpolation"], midpoints=mid)
 
 

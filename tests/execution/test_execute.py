@@ -91,7 +91,8 @@ def test_a_straight_push_through_the_centre_of_mass_does_not_turn_the_slider():
     from pydrake.trajectories import PiecewisePolynomial
 
     from problems import load_scenario
-    from study.execution.simulator import PUSHER_RADIUS, build
+    from study.execution.contact import PUSHER_RADIUS
+    from study.execution.simulator import build
 
     sc = load_scenario("seed")  # 10 cm square, supports symmetric about both axes
     x0 = -0.05 - PUSHER_RADIUS - 2e-3  # 2 mm behind the face x = -5 cm
@@ -124,7 +125,8 @@ def test_a_steady_push_presses_with_the_coulomb_force_without_bouncing():
     from pydrake.trajectories import PiecewisePolynomial
 
     from problems import load_scenario
-    from study.execution.simulator import PUSHER_RADIUS, TIME_STEP, build
+    from study.execution.contact import PUSHER_RADIUS
+    from study.execution.simulator import TIME_STEP, build
 
     sc = load_scenario("seed")
     x0 = -0.05 - PUSHER_RADIUS  # touching the face x = -5 cm
