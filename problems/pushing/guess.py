@@ -99,10 +99,6 @@ def initial_guess(mpcc: MPCC, model: SliderModel, overrides: dict[str, np.ndarra
         cp = np.empty((2 * N + 1, 10))
         cp[0::2], cp[1::2] = X, mids
         fric, nonpen = cp, cp
-        taus = meta.get("between_rows") or []
-        if taus:  # a disk pusher's points between the rows, in the transcription's order
-            between = [(1 - tau) * cp[i] + tau * cp[i + 1] for i in range(len(cp) - 1) for tau in taus]
-            nonpen = np.vstack([cp, *between])
     else:
         cp, fric, nonpen = X[:-1], X[1:], X
     gaps, slips = [], []

@@ -158,19 +158,6 @@ def hermite_midpoint(xn, xn1, fn, fn1, h):
     return (xn + xn1) / 2 + h * (fn - fn1) / 8
 
 
-BETWEEN_ROWS = (0.25, 0.5, 0.75)  # where in each half interval a disk pusher's plan is also kept outside
-
-
-def on_hermite(xa, xb, h, tau: float):
-    """The state at fraction ``tau`` between two rows h apart on the curve a plan is executed
-    on: positions on the cubic Hermite through the rows' positions and velocities, velocities
-    interpolated linearly."""
-    h00, h10 = 2 * tau**3 - 3 * tau**2 + 1, tau**3 - 2 * tau**2 + tau
-    h01, h11 = -2 * tau**3 + 3 * tau**2, tau**3 - tau**2
-    q = h00 * xa[0:5] + h10 * h * xa[5:10] + h01 * xb[0:5] + h11 * h * xb[5:10]
-    return ca.vertcat(q, (1 - tau) * xa[5:10] + tau * xb[5:10])
-
-
 def hermite_midpoint_slope(xn, xn1, fn, fn1, h):
     """Slope of that interpolant at mid-interval: 3 (x_{n+1} - x_n)/(2h) - (f_n + f_{n+1})/4."""
     return 3 * (xn1 - xn) / (2 * h) - (fn + fn1) / 4
@@ -294,10 +281,6 @@ class _Transcription:
         self.n_fric = 2 * N + 1 if colloc else N  # points carrying friction variables
         self.n_cp = 2 * N + 1 if colloc else N  # contact points (complementarity)
         self.n_np = 2 * N + 1 if colloc else N + 1  # non-penetration points
-        # a disk pusher's collocation plan is also kept outside at BETWEEN_ROWS points of each
-        # half interval of the curve it is executed on (the cubic Hermite through the rows)
-        self.between = BETWEEN_ROWS if colloc and self.model.radius > 0 else ()
-        self.n_np += 2 * N * len(self.between)
         self.C = _Constraints()
 
     # ------------------------------------------------------------------ variables
@@ -453,11 +436,6 @@ class _Transcription:
             C.eq(xdot_c - f_at(2 * n + 1, xc, uc, lam_c, ft_c))
             self.contact(2 * n + 1, xc, lam_c, ft_c, pair_with=(LAM[n, :].T, LAM[n + 1, :].T))
             self.outside(2 * n + 1, xc)
-            j = 2 * N + 1 + 2 * n * len(self.between)
-            for xa, xb in ((xs[n], xc), (xc, xs[n + 1])):
-                for tau in self.between:
-                    self.outside(j, on_hermite(xa, xb, hs[n] / 2, tau))
-                    j += 1
 
     # ------------------------------------------------------------------ objective
     def objective(self) -> ca.SX:
@@ -512,7 +490,6 @@ class _Transcription:
                 "times": np.r_[0.0, np.cumsum(self.hs)],
                 "force_interpolation": "quadratic" if colloc else "previous",
                 "euler_contact": None if colloc else self.euler_contact,
-                "between_rows": list(self.between),
                 "speed_smoothing": self.speed_smoothing,
                 "smoothing": self.smoothing if self.friction == "seed" else None,
                 "row_labels": C.rows,
