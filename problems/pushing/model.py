@@ -76,7 +76,7 @@ class SliderModel:
         self.I = scenario.inertia
         self.mu_t = scenario.mu_table
         self.mu_p = scenario.mu_pusher
-        self.radius = float(getattr(scenario, "pusher_radius", 0.0))  # m
+        self.radius = scenario.pusher_radius  # m
         self.M = len(self.V)  # sides
         self.S = len(self.r)  # support points
 

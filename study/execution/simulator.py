@@ -245,13 +245,14 @@ def _add_world(plant, scenario: Scenario, w: dict[str, Any], suffix: str) -> _Tr
         plant.world_body(), RigidTransform([0.0, 0.0, -0.5]), Box(20.0, 20.0, 1.0), f"table{suffix}", table
     )
     pusher_model = plant.AddModelInstance(f"pusher{suffix}")
-    small = SpatialInertia.SolidSphereWithMass(PUSHER_MASS, sphere_radius(scenario))
+    radius = sphere_radius(scenario)
+    small = SpatialInertia.SolidSphereWithMass(PUSHER_MASS, radius)
     carriage = plant.AddRigidBody("carriage", pusher_model, small)
     tip = plant.AddRigidBody("tip", pusher_model, small)
     jx = plant.AddJoint(PrismaticJoint("px", plant.world_frame(), carriage.body_frame(), [1.0, 0.0, 0.0], damping=0.0))
     jy = plant.AddJoint(PrismaticJoint("py", carriage.body_frame(), tip.body_frame(), [0.0, 1.0, 0.0], damping=0.0))
     plant.RegisterCollisionGeometry(
-        tip, RigidTransform([0.0, 0.0, z0]), Sphere(sphere_radius(scenario)), "pusher", CoulombFriction(mu_p, mu_p)
+        tip, RigidTransform([0.0, 0.0, z0]), Sphere(radius), "pusher", CoulombFriction(mu_p, mu_p)
     )
     for j in (jx, jy):
         act = plant.AddJointActuator(f"{j.name()}_motor", j)
@@ -512,6 +513,7 @@ def simulate_worlds(
         for port in offsets:
             port.FixValue(ctx, np.zeros(4))
         period, n_control = controllers[0].tracking.period, 0
+        offset = plan_offset(scenario)  # from the sphere's centre to the plan's pusher point
     diverged = ""
     for t in np.arange(1, int(round(end / LOG_STEP)) + 1) * LOG_STEP:
         try:
@@ -521,7 +523,7 @@ def simulate_worlds(
                     sim.AdvanceTo(t_control)
                     for trial, c, port in zip(trials_, controllers, offsets, strict=True):
                         c.step(
-                            t_control, c.contact_point(_measure(plant, pctx, trial.slider, trial.joints), plan_offset(scenario))
+                            t_control, c.contact_point(_measure(plant, pctx, trial.slider, trial.joints), offset)
                         )
                         port.FixValue(ctx, c.offset())
                     n_control += 1

@@ -72,7 +72,7 @@ def contact_metrics(
     distance r, and slides on it at ``t_k . dp_B/dt + r omega`` (:mod:`problems.pushing.model`)."""
     V = np.asarray(scenario.vertices, float)
     t, n, length = geo.side_frames(V)
-    r = float(getattr(scenario, "pusher_radius", 0.0))
+    r = scenario.pusher_radius
     K = len(lam)
     sd = geo.point_polygon_signed_distance(contact_points_body(X), V)
     out = {"penetration": float(max(0.0, r - sd.min()))}
@@ -104,7 +104,7 @@ def force_points_body(scenario, X: np.ndarray, lam: np.ndarray, ft: np.ndarray) 
     ``delta x F_B = -r sum_k f_k`` (the moment of the forces at ``p_B - r n_k``,
     :mod:`problems.pushing.model`), ``delta`` perpendicular to F_B (0 where F_B = 0)."""
     pb = contact_points_body(X)
-    r = float(getattr(scenario, "pusher_radius", 0.0))
+    r = scenario.pusher_radius
     if not r:
         return pb
     fb = push_forces_body(scenario, lam, ft)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,7 +14,7 @@ import pytest
 from problems import geometry as geo
 from problems import load_scenario
 from solvers import MISSING
-from study.verdict.validate import pushing_trajectory
+from study.verdict.validate import contact_metrics, pushing_trajectory
 
 RADIUS = 0.003  # m
 
@@ -37,8 +38,6 @@ def test_an_euler_plan_keeps_the_centre_a_radius_out_and_pushes_at_the_radius():
     assert np.allclose(at, RADIUS, atol=1e-5), at
     # the point pusher's validator would see the centre's distance as a force at a distance
     point = sc.with_(pusher_radius=0.0)
-    from study.verdict.validate import contact_metrics
-
     m = contact_metrics(point, traj["X"], traj["lam"], traj["ft"], sc.dt, traj["XF"])
     assert m["force_gap"] > 1e-4
 
@@ -51,8 +50,7 @@ def run(*args):
 @pytest.mark.skipif("snopt" in MISSING, reason=f"Drake not installed: {MISSING.get('snopt')}")
 def test_drake_executes_a_disk_plan_with_a_sphere_of_its_radius(tmp_path):
     # Oracle: Drake, with the sphere of the plan's radius centred on the plan's pusher path.
-    sc = load_scenario("rotate")
-    text = (sc.source and open(sc.source, encoding="utf-8").read()) or ""
+    text = Path(load_scenario("rotate").source).read_text(encoding="utf-8")
     assert "[pusher]" in text
     task = tmp_path / "disk.toml"
     task.write_text(text.replace("[pusher]", f"[pusher]\nradius = {RADIUS}"), encoding="utf-8")
