@@ -152,3 +152,18 @@ def closest_boundary_point(vertices: np.ndarray, point: np.ndarray) -> tuple[np.
         if d < dist:
             best, dist = np.array([qx, qy]), d
     return best, dist
+
+
+def polygon_overlap(a: ArrayLike, b: ArrayLike) -> float:
+    """Penetration depth of two convex polygons given in one frame (m): by the separating-axis
+    theorem, the smallest overlap of their projections on the side normals of both; > 0 where
+    they overlap, <= 0 where some side's normal separates them (then minus a lower bound of
+    their distance)."""
+    A, B = np.asarray(a, float), np.asarray(b, float)
+    depth = math.inf
+    for P in (A, B):
+        _, n, _ = side_frames(P)
+        pa, pb = A @ n.T, B @ n.T  # projections (points x normals)
+        overlap = np.minimum(pa.max(0), pb.max(0)) - np.maximum(pa.min(0), pb.min(0))
+        depth = min(depth, float(overlap.min()))
+    return depth

@@ -17,7 +17,7 @@ import numpy as np
 from problems import geometry as geo
 from problems.mpcc import MPCC
 from problems.pushing.friction import smoothed_speed
-from problems.pushing.model import SliderModel
+from problems.pushing.model import PushingModel, SliderModel
 
 APPROACH_FRACTION = 1 / 3  # share of the horizon the pusher spends reaching the slider
 GAMMA_FLOOR = 1e-3  # m/s, smallest start value of the complementarity friction's speed gamma
@@ -28,24 +28,41 @@ def _behind_point(model: SliderModel, direction_body: np.ndarray) -> np.ndarray:
     for a pusher of radius r the centre of the disk touching the polygon there."""
     ray = -direction_body / np.linalg.norm(direction_body)
     rho, k = min(
-        (float(model.n[k] @ model.V[k]) / float(model.n[k] @ ray), k) for k in range(model.M) if model.n[k] @ ray > 1e-12
+        (float(model.n[k] @ model.V[k]) / float(model.n[k] @ ray), k)
+        for k in range(model.M)
+        if model.n[k] @ ray > 1e-12
     )
     return rho * ray + model.radius * model.n[k] if model.radius else rho * ray
 
 
-def slider_and_pusher_path(model: SliderModel, times: np.ndarray | None = None) -> np.ndarray:
-    """Knot states (N+1, 10) of the eased motion described in the module docstring, at the knot
-    ``times`` (s; default N equal intervals)."""
+def _driven(model: PushingModel) -> int:
+    """The slider the guess's pusher pushes: the first whose goal differs from its start."""
+    for s in model.sliders:
+        if np.linalg.norm(np.subtract(s.body.goal, s.body.start)) > 1e-12:
+            return s.index
+    return 0
+
+
+def slider_and_pusher_path(model: SliderModel | PushingModel, times: np.ndarray | None = None) -> np.ndarray:
+    """Knot states (N+1, nx) of the eased motion described in the module docstring, at the knot
+    ``times`` (s; default N equal intervals). With several sliders each eases from its start to
+    its goal over the same phase, and the pusher rides behind the first that moves."""
+    model = model if isinstance(model, PushingModel) else PushingModel(model.scenario)
     sc = model.scenario
     N = sc.knots
     times = np.linspace(0.0, sc.horizon, N + 1) if times is None else np.asarray(times, float)
     h = np.diff(times)[:, None]
-    start, goal = np.asarray(sc.start), np.asarray(sc.goal)
     tau = times / sc.horizon
     phase = APPROACH_FRACTION
     push = np.clip((tau - phase) / (1 - phase), 0.0, 1.0)  # slider waits while the pusher approaches
     ease = 3 * push**2 - 2 * push**3
-    pose = start + ease[:, None] * (goal - start)
+    X = np.zeros((N + 1, model.nx))
+    for s in model.sliders:
+        start, goal = np.asarray(s.body.start), np.asarray(s.body.goal)
+        X[:, s.q] = start + ease[:, None] * (goal - start)
+    lead = model.sliders[_driven(model)]
+    start, goal = np.asarray(lead.body.start), np.asarray(lead.body.goal)
+    pose = X[:, lead.q]
     travel = goal[:2] - start[:2]
     if np.linalg.norm(travel) < 1e-9:  # pure rotation: approach from where the pusher starts
         travel = start[:2] - np.asarray(sc.pusher_start)
@@ -54,15 +71,15 @@ def slider_and_pusher_path(model: SliderModel, times: np.ndarray | None = None) 
     behind = np.empty((N + 1, 2))
     for n in range(N + 1):
         R = geo.rot(pose[n, 2])
-        behind[n] = pose[n, :2] + R @ _behind_point(model, R.T @ travel)
+        behind[n] = pose[n, :2] + R @ _behind_point(lead, R.T @ travel)
     approach = np.clip(tau / phase, 0.0, 1.0)
     a = (3 * approach**2 - 2 * approach**3)[:, None]
-    pusher = np.where(tau[:, None] < phase, (1 - a) * np.asarray(sc.pusher_start) + a * behind[0], behind)
-    X = np.zeros((N + 1, 10))
-    X[:, 0:3], X[:, 3:5] = pose, pusher
-    X[:-1, 5:8] = np.diff(pose, axis=0) / h
-    X[:-1, 8:10] = np.diff(pusher, axis=0) / h
-    X[-1, 5:8] = 0.0 if sc.rest_at_goal else X[-2, 5:8]
+    X[:, model.p] = np.where(tau[:, None] < phase, (1 - a) * np.asarray(sc.pusher_start) + a * behind[0], behind)
+    q, v = slice(0, model.nq), slice(model.nq, model.nx)
+    X[:-1, v] = np.diff(X[:, q], axis=0) / h
+    X[-1, v] = 0.0
+    for s in model.sliders:  # the last knot's slider velocities: at rest, or the last step's
+        X[-1, s.v] = 0.0 if sc.rest_at_goal else X[-2, s.v]
     return X
 
 
@@ -76,6 +93,7 @@ def initial_guess(mpcc: MPCC, model: SliderModel, overrides: dict[str, np.ndarra
     unknown = set(overrides) - set(blocks)
     if unknown:
         raise ValueError(f"guess: unknown block(s) {sorted(unknown)}; blocks are {sorted(blocks)}")
+    model = model if isinstance(model, PushingModel) else PushingModel(model.scenario)
     X = np.asarray(overrides.get("X", slider_and_pusher_path(model, times)), float)
     x0 = np.zeros(mpcc.nx)
 
@@ -84,19 +102,19 @@ def initial_guess(mpcc: MPCC, model: SliderModel, overrides: dict[str, np.ndarra
         x0[b.indices] = np.broadcast_to(value, b.shape).ravel()
 
     put("X", X)
-    U = np.clip(np.diff(X[:, 8:10], axis=0) / h, -model.scenario.u_max, model.scenario.u_max)
+    U = np.clip(np.diff(X[:, model.vp], axis=0) / h, -model.scenario.u_max, model.scenario.u_max)
     put("U", np.vstack([U, U[-1:]]) if colloc else U)
     if colloc:
         put("UC", U)
 
-    xsym = ca.SX.sym("x", 10)
+    xsym = ca.SX.sym("x", model.nx)
     d, c, w = model.side_coordinates(xsym)
     geom = ca.Function("geom", [xsym], [d, c, w])
     vel = ca.Function("vel", [xsym], [ca.horzcat(*model.support_velocities(xsym)).T])
     mids = (X[:-1] + X[1:]) / 2
     if colloc:
         put("XC", np.asarray(overrides.get("XC", mids), float))
-        cp = np.empty((2 * N + 1, 10))
+        cp = np.empty((2 * N + 1, model.nx))
         cp[0::2], cp[1::2] = X, mids
         fric, nonpen = cp, cp
     else:
@@ -110,8 +128,13 @@ def initial_guess(mpcc: MPCC, model: SliderModel, overrides: dict[str, np.ndarra
     put("slip", np.array(slips))
     weights = np.zeros((len(nonpen), model.M))
     for j, x in enumerate(nonpen):
-        weights[j, int(np.argmax(np.asarray(geom(x)[0]).ravel()))] = 1.0
+        d = np.asarray(geom(x)[0]).ravel()
+        for sl in model.sliders:  # each slider's simplex on its side farthest from the pusher
+            cols = model.sides(sl.index)
+            weights[j, cols.start + int(np.argmax(d[cols]))] = 1.0
     put("w", weights)
+    if model.P:
+        _slider_contacts(put, model, xsym, cp, nonpen, np.diff(times).mean())
     # friction: seed s = max(|v|, delta) > 0 ("sqrt"; "huber": its own |v|_delta) (so the link rows v = d s have full rank), d = v / s;
     # complementarity: v = gamma d with gamma >= GAMMA_FLOOR, d = v/gamma (at rest: d = 0, gamma small)
     delta = meta.get("speed_smoothing", 1e-3)
@@ -131,3 +154,33 @@ def initial_guess(mpcc: MPCC, model: SliderModel, overrides: dict[str, np.ndarra
     for name, value in overrides.items():
         put(name, np.asarray(value, float))
     return np.clip(x0, mpcc.lbx, mpcc.ubx)
+
+
+def _slider_contacts(put, model: PushingModel, xsym: ca.SX, cp: np.ndarray, nonpen: np.ndarray, h: float) -> None:
+    """Start values of the contacts between sliders: no force; gaps and sliding distances of
+    each vertex-side combo as the eased motion gives them; each pair's separating line normal
+    to the line between the two centres, halfway between the polygons' extreme vertices."""
+    geo_ = [model.vertex_on_side(xsym, combo)[1:] for combo in model.combos]
+    combo_fn = ca.Function("combos", [xsym], [ca.vertcat(*(g[j] for g in geo_)) for j in range(3)])
+    length = np.array([model.sliders[b].L[k] for _, _, b, k in model.combos])
+    gaps, spos, sneg = [], [], []
+    for x in cp:
+        d, c, w = (np.asarray(v).ravel() for v in combo_fn(x))
+        gaps.append(np.maximum(np.abs(d), np.abs(c) - length / 2))
+        spos.append(np.maximum(h * w, 0.0))
+        sneg.append(np.maximum(-h * w, 0.0))
+    put("s_gap", np.array(gaps))
+    put("s_pos", np.array(spos))
+    put("s_neg", np.array(sneg))
+    lines = []
+    for x in nonpen:
+        row = []
+        for a, b in model.pairs:
+            A, B = model.sliders[a], model.sliders[b]
+            n = x[B.q][:2] - x[A.q][:2]
+            n = n / max(np.linalg.norm(n), 1e-12)
+            pa = (x[A.q][:2] + A.V @ geo.rot(x[A.q][2]).T) @ n
+            pb = (x[B.q][:2] + B.V @ geo.rot(x[B.q][2]).T) @ n
+            row += [float(np.arctan2(n[1], n[0])), float((pa.max() + pb.min()) / 2)]
+        lines.append(row)
+    put("line", np.array(lines))

@@ -33,6 +33,13 @@ radius r that translates without turning; ``p`` is its centre. On side k it touc
 * the moment about the centre of mass is ``(p_B - r n_k) x F_k = p_B x F_k - r f_k``.
 
 With r = 0 the expressions are the point pusher's, term for term.
+
+Several sliders (:class:`PushingModel`). With K sliders the state is
+``x = [q_1 .. q_K, p, v_1 .. v_K, v_p]`` (``q_i = (x_i, y_i, theta_i)``, ``v_i`` its rates): the
+one-slider state is its K = 1 case. Slider i's :class:`SliderModel` reads its own slices. Two
+sliders a and b touch where a vertex of one lies on a side of the other; at such a vertex-side
+contact the force on the side's slider b is ``F_B = -lambda n_k + f t_k`` (b's frame) at the
+vertex, and a receives ``-R_b F_B`` there (:meth:`PushingModel.vertex_on_side`).
 """
 
 from __future__ import annotations
@@ -61,33 +68,50 @@ def cross(a: ca.SX, b: ca.SX) -> ca.SX:
     return a[0] * b[1] - a[1] * b[0]
 
 
-class SliderModel:
-    """Geometry and mass data of one scenario, with the expressions the transcriptions use."""
+def state_slices(index: int, count: int) -> tuple[slice, slice, slice, slice]:
+    """Slider ``index``'s pose and velocity and the pusher's position and velocity in the state
+    of ``count`` sliders, ``[q_1 .. q_K, p, v_1 .. v_K, v_p]`` (module docstring)."""
+    nq = 3 * count + 2
+    return (
+        slice(3 * index, 3 * index + 3),
+        slice(nq + 3 * index, nq + 3 * index + 3),
+        slice(3 * count, 3 * count + 2),
+        slice(nq + 3 * count, nq + 3 * count + 2),
+    )
 
-    def __init__(self, scenario) -> None:
+
+class SliderModel:
+    """Geometry and mass data of one slider of a scenario (``index`` among its ``bodies``), with
+    the expressions the transcriptions use, on the state of all its sliders."""
+
+    def __init__(self, scenario, index: int = 0) -> None:
         from problems import geometry as geo
 
-        self.scenario = scenario
-        self.V = np.asarray(scenario.vertices, float)
+        body = scenario.bodies[index]
+        self.scenario, self.body, self.index = scenario, body, index
+        self.name = body.name
+        self.V = np.asarray(body.vertices, float)
         self.t, self.n, self.L = geo.side_frames(self.V)
-        self.r = np.asarray(scenario.support_points, float)
-        self.N = np.asarray(scenario.support_loads, float)
-        self.m = scenario.mass
-        self.I = scenario.inertia
+        self.r = np.asarray(body.support_points, float)
+        self.N = np.asarray(body.support_loads, float)
+        self.m = body.mass
+        self.I = body.inertia
         self.mu_t = scenario.mu_table
         self.mu_p = scenario.mu_pusher
         self.radius = scenario.pusher_radius  # m
         self.M = len(self.V)  # sides
         self.S = len(self.r)  # support points
+        self.q, self.v, self.p, self.vp = state_slices(index, len(scenario.bodies))
 
     # ------------------------------------------------------------------ contact geometry
     def pusher_in_body(self, x: ca.SX) -> ca.SX:
         """p_B = R(theta)^T (p - s) (m)."""
-        return rot(x[2]).T @ (x[PUSHER] - x[0:2])
+        return rot(x[self.q][2]).T @ (x[self.p] - x[self.q][0:2])
 
     def pusher_velocity_in_body(self, x: ca.SX) -> ca.SX:
         """d/dt p_B = R^T (v_p - v_s) - omega J p_B (m/s): the pusher's velocity seen from B."""
-        return rot(x[2]).T @ (x[PUSHER_VEL] - x[5:7]) - x[7] * (J @ self.pusher_in_body(x))
+        v = x[self.v]
+        return rot(x[self.q][2]).T @ (x[self.vp] - v[0:2]) - v[2] * (J @ self.pusher_in_body(x))
 
     def side_coordinates(self, x: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
         """Per side k: the pusher's clearance from its line ``d_k = n_k.(p_B - v_k) - r`` (m, > 0
@@ -104,7 +128,7 @@ class SliderModel:
             w.append(ca.dot(ca.DM(self.t[k]), vb))
             if self.radius:  # the disk's surface, not its centre (the point pusher: no terms)
                 d[-1] = d[-1] - self.radius
-                w[-1] = w[-1] + self.radius * x[7]
+                w[-1] = w[-1] + self.radius * x[self.v][2]
         return ca.vertcat(*d), ca.vertcat(*c), ca.vertcat(*w)
 
     def push_force_body(self, lam: ca.SX, ft: ca.SX) -> ca.SX:
@@ -114,21 +138,29 @@ class SliderModel:
     # ------------------------------------------------------------------ table friction
     def support_velocities(self, x: ca.SX) -> list[ca.SX]:
         """v_i = v_s + omega J R r_i (m/s, world frame) for each support point i."""
-        R = rot(x[2])
-        return [x[5:7] + x[7] * (J @ (R @ ca.DM(ri))) for ri in self.r]
+        R, v = rot(x[self.q][2]), x[self.v]
+        return [v[0:2] + v[2] * (J @ (R @ ca.DM(ri))) for ri in self.r]
 
     def acceleration(
-        self, x: ca.SX, u: ca.SX, lam: ca.SX, ft: ca.SX, fdir: ca.SX, x_fric: ca.SX | None = None
+        self,
+        x: ca.SX,
+        u: ca.SX,
+        lam: ca.SX,
+        ft: ca.SX,
+        fdir: ca.SX,
+        x_fric: ca.SX | None = None,
+        wrench: tuple[ca.SX, ca.SX] | None = None,
     ) -> ca.SX:
         """[a_s (2), alpha, a_p (2)]: slider and pusher accelerations.
 
         ``fdir`` (S x 2) are the friction direction variables ``d_i`` (world frame), so that
         ``f_i = -mu_t N_i d_i``; the lever arms ``R r_i`` use ``x_fric`` (default ``x``), the
-        configuration whose velocity the friction opposes.
+        configuration whose velocity the friction opposes. ``wrench`` (world force (N), torque
+        about the centre of mass (N m)) adds the other sliders' contact forces.
         """
         xf = x if x_fric is None else x_fric
-        R = rot(x[2])
-        Rf = rot(xf[2])
+        R = rot(x[self.q][2])
+        Rf = rot(xf[self.q][2])
         fb = self.push_force_body(lam, ft)
         force = R @ fb
         torque = cross(self.pusher_in_body(x), fb)
@@ -138,9 +170,144 @@ class SliderModel:
             fi = -self.mu_t * self.N[i] * fdir[i, :].T
             force = force + fi
             torque = torque + cross(Rf @ ca.DM(self.r[i]), fi)
+        if wrench is not None:
+            force, torque = force + wrench[0], torque + wrench[1]
         return ca.vertcat(force / self.m, torque / self.I, u)
 
     def state_derivative(self, x: ca.SX, u: ca.SX, lam: ca.SX, ft: ca.SX, fdir: ca.SX) -> ca.SX:
         """xdot = f(x, u, forces) for the continuous-time model."""
         a = self.acceleration(x, u, lam, ft, fdir)
-        return ca.vertcat(x[5:8], x[8:10], a[0:3], a[3:5])
+        return ca.vertcat(x[self.v], x[self.vp], a[0:3], a[3:5])
+
+
+class PushingModel:
+    """All sliders of a scenario on the state ``[q_1 .. q_K, p, v_1 .. v_K, v_p]``: the pusher's
+    sides and supports in slider order, and the contacts between sliders (module docstring).
+
+    The pusher's per-side quantities (``lam``, ``ft``, clearances) are concatenated slider after
+    slider (``side_offsets``), the table's support points likewise (``support_offsets``); with
+    one slider every expression is that slider's :class:`SliderModel` one.
+
+    Vertex-side contacts ``combos``: for every pair a < b, each vertex i of a on each side k of
+    b, then each vertex of b on each side of a, as ``(vertex slider, i, side slider, k)``.
+    """
+
+    def __init__(self, scenario) -> None:
+        self.scenario = scenario
+        self.sliders = [SliderModel(scenario, i) for i in range(len(scenario.bodies))]
+        self.K = len(self.sliders)
+        self.nq = 3 * self.K + 2
+        self.nx = 2 * self.nq
+        self.p, self.vp = state_slices(0, self.K)[2:]
+        self.side_offsets = np.cumsum([0] + [s.M for s in self.sliders])
+        self.support_offsets = np.cumsum([0] + [s.S for s in self.sliders])
+        self.M, self.S = int(self.side_offsets[-1]), int(self.support_offsets[-1])
+        self.L = np.concatenate([s.L for s in self.sliders])
+        self.mu_p, self.mu_s = scenario.mu_pusher, scenario.mu_slider
+        self.pairs = [(a, b) for a in range(self.K) for b in range(a + 1, self.K)]
+        self.combos = [
+            (i, vi, j, k)
+            for a, b in self.pairs
+            for i, j in ((a, b), (b, a))
+            for vi in range(self.sliders[i].M)
+            for k in range(self.sliders[j].M)
+        ]
+        self.P = len(self.combos)
+
+    def sides(self, index: int) -> slice:
+        """Slider ``index``'s columns among the pusher's per-side quantities."""
+        return slice(int(self.side_offsets[index]), int(self.side_offsets[index + 1]))
+
+    def supports(self, index: int) -> slice:
+        """Slider ``index``'s rows among the support points."""
+        return slice(int(self.support_offsets[index]), int(self.support_offsets[index + 1]))
+
+    # ------------------------------------------------------------------ the pusher and the table
+    def side_coordinates(self, x: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+        """``d_k, c_k, w_k`` of every slider's sides (:meth:`SliderModel.side_coordinates`)."""
+        parts = [s.side_coordinates(x) for s in self.sliders]
+        return tuple(ca.vertcat(*(p[j] for p in parts)) for j in range(3))  # type: ignore[return-value]
+
+    def support_velocities(self, x: ca.SX) -> list[ca.SX]:
+        """Every slider's support-point velocities (m/s, world), slider after slider."""
+        return [v for s in self.sliders for v in s.support_velocities(x)]
+
+    # ------------------------------------------------------------------ contacts between sliders
+    def vertex_on_side(self, x: ca.SX, combo: tuple[int, int, int, int]) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
+        """For vertex i of slider a on side k of slider b: the vertex in b's frame ``p_B`` (m), its
+        clearance from the side's line ``d = n_k.(p_B - v_k)``, its coordinate from the side's
+        midpoint ``c = t_k.(p_B - v_k) - L_k/2`` (m) and its sliding velocity along the side
+        ``w = t_k . dp_B/dt`` (m/s)."""
+        a, i, b, k = combo
+        A, B = self.sliders[a], self.sliders[b]
+        qa, va, qb, vb = x[A.q], x[A.v], x[B.q], x[B.v]
+        ra = rot(qa[2]) @ ca.DM(A.V[i])
+        point, point_vel = qa[0:2] + ra, va[0:2] + va[2] * (J @ ra)
+        Rb = rot(qb[2])
+        pb = Rb.T @ (point - qb[0:2])
+        vel_b = Rb.T @ (point_vel - vb[0:2]) - vb[2] * (J @ pb)
+        rel = pb - B.V[k]
+        d = ca.dot(ca.DM(B.n[k]), rel)
+        c = ca.dot(ca.DM(B.t[k]), rel) - B.L[k] / 2
+        w = ca.dot(ca.DM(B.t[k]), vel_b)
+        return pb, d, c, w
+
+    def contact_wrenches(self, x: ca.SX, fpos: ca.SX, fneg: ca.SX) -> list[tuple[ca.SX, ca.SX]]:
+        """(world force (N), torque (N m)) on each slider from the contacts between sliders, with
+        the friction-cone edge forces ``f+ , f- >= 0`` of each combo: ``lambda = f+ + f-``,
+        ``f = mu_s (f+ - f-)`` on the side's slider, the opposite on the vertex's."""
+        out = [(ca.SX.zeros(2), ca.SX.zeros(1)) for _ in range(self.K)]
+        for j, combo in enumerate(self.combos):
+            a, i, b, k = combo
+            B = self.sliders[b]
+            pb, _, _, _ = self.vertex_on_side(x, combo)
+            fb = -(fpos[j] + fneg[j]) * ca.DM(B.n[k]) + self.mu_s * (fpos[j] - fneg[j]) * ca.DM(B.t[k])
+            Rb = rot(x[B.q][2])
+            fw = Rb @ fb
+            ra = rot(x[self.sliders[a].q][2]) @ ca.DM(self.sliders[a].V[i])
+            out[b] = (out[b][0] + fw, out[b][1] + cross(pb, fb))
+            out[a] = (out[a][0] - fw, out[a][1] - cross(ra, fw))
+        return out
+
+    def separation(self, x: ca.SX, line: ca.SX) -> list[ca.SX]:
+        """Per pair (a, b): with the separating line ``n = (cos phi, sin phi)``, ``n.y = c``
+        (``line`` holds ``phi, c`` per pair), ``c - n.P >= 0`` at every vertex P of a and
+        ``n.P - c >= 0`` at every vertex of b (world frame): two convex polygons are apart iff
+        such a line exists."""
+        rows = []
+        for j, (a, b) in enumerate(self.pairs):
+            phi, c = line[2 * j], line[2 * j + 1]
+            n = ca.vertcat(ca.cos(phi), ca.sin(phi))
+            for sign, s in ((1.0, self.sliders[a]), (-1.0, self.sliders[b])):
+                q = x[s.q]
+                R = rot(q[2])
+                rows += [sign * (c - ca.dot(n, q[0:2] + R @ ca.DM(v))) for v in s.V]
+        return rows
+
+    # ------------------------------------------------------------------ dynamics
+    def acceleration(
+        self,
+        x: ca.SX,
+        u: ca.SX,
+        lam: ca.SX,
+        ft: ca.SX,
+        fdir: ca.SX,
+        x_fric: ca.SX | None = None,
+        edges: tuple[ca.SX, ca.SX] | None = None,
+    ) -> ca.SX:
+        """``[a_1, alpha_1, .., a_K, alpha_K, a_p]``: each slider's :meth:`SliderModel.acceleration`
+        under its sides' pusher forces, its supports' friction and (``edges`` = ``(f+, f-)``) the
+        other sliders' contact forces at ``x``."""
+        wrenches = self.contact_wrenches(x, *edges) if edges is not None and self.P else [None] * self.K
+        acc = []
+        for s, wrench in zip(self.sliders, wrenches, strict=True):
+            sides, sup = self.sides(s.index), self.supports(s.index)
+            acc.append(s.acceleration(x, u, lam[sides], ft[sides], fdir[sup, :], x_fric, wrench)[0:3])
+        return ca.vertcat(*acc, u)
+
+    def state_derivative(
+        self, x: ca.SX, u: ca.SX, lam: ca.SX, ft: ca.SX, fdir: ca.SX, edges: tuple[ca.SX, ca.SX] | None = None
+    ) -> ca.SX:
+        """xdot = f(x, u, forces) for the continuous-time model."""
+        a = self.acceleration(x, u, lam, ft, fdir, edges=edges)
+        return ca.vertcat(x[self.nq : self.nx], a)

@@ -104,7 +104,7 @@ import numpy as np
 from problems.mpcc import MPCC
 from problems.pushing.friction import SMOOTHINGS, SPEED_SMOOTHING, smoothed_speed
 from problems.pushing.guess import initial_guess
-from problems.pushing.model import SliderModel
+from problems.pushing.model import PushingModel
 from problems.scenario import Scenario
 from problems.stages import row_order, variable_order
 from problems.variables import VariableLayout
@@ -171,9 +171,10 @@ def workspace_bounds(scenario: Scenario) -> tuple[float, float]:
     within ``reach`` of each side's line (a workspace limit far beyond any push here);
     the slip slack (sliding distance per knot spacing) gets the same bound.
     """
-    radius = float(np.max(np.linalg.norm(np.asarray(scenario.vertices), axis=1)))
-    travel = float(np.linalg.norm(np.subtract(scenario.goal[:2], scenario.start[:2])))
-    offset = float(np.linalg.norm(np.subtract(scenario.pusher_start, scenario.start[:2])))
+    bodies = scenario.bodies
+    radius = max(float(np.max(np.linalg.norm(np.asarray(b.vertices), axis=1))) for b in bodies)
+    travel = max(float(np.linalg.norm(np.subtract(b.goal[:2], b.start[:2]))) for b in bodies)
+    offset = max(float(np.linalg.norm(np.subtract(scenario.pusher_start, b.start[:2]))) for b in bodies)
     reach = 2.0 * (2 * radius + travel + offset)
     return reach, reach
 
@@ -273,7 +274,7 @@ class _Transcription:
         self.scenario, self.transcription, self.friction = scenario, transcription, friction
         self.speed_smoothing, self.smoothing, self.euler_contact = speed_smoothing, smoothing, euler_contact
         self.colloc = colloc = transcription == "collocation"
-        self.model = SliderModel(scenario)
+        self.model = PushingModel(scenario)
         N, self.M, self.S, self.h = scenario.knots, self.model.M, self.model.S, scenario.dt
         self.N = N
         self.hs = np.full(N, self.h) if mesh is None else np.asarray(mesh, float).ravel()  # h_n (s); h is their mean
@@ -290,9 +291,10 @@ class _Transcription:
         speeds; the start fixed, the goal box, rest at the goal."""
         sc, N, M, S = self.scenario, self.N, self.M, self.S
         colloc = self.colloc
+        model, nx = self.model, self.model.nx
         self.V = V = VariableLayout()
-        self.X = V.add("X", N + 1, 10)
-        self.XC = V.add("XC", N, 10) if colloc else None  # Hermite-Simpson midpoint states (separated form)
+        self.X = V.add("X", N + 1, nx)
+        self.XC = V.add("XC", N, nx) if colloc else None  # Hermite-Simpson midpoint states (separated form)
         self.U = V.add("U", N + 1 if colloc else N, 2, -sc.u_max, sc.u_max)
         self.UC = V.add("UC", N, 2, -sc.u_max, sc.u_max) if colloc else None  # midpoint controls
         self.LAM = V.add("lam", self.n_force, M, 0.0, np.inf)
@@ -303,12 +305,23 @@ class _Transcription:
         self.W = V.add("w", self.n_np, M, 0.0, 1.0)
         self.DIR = V.add("fdir", self.n_fric, 2 * S, -1.0, 1.0)
         self.SPD = V.add("speed", self.n_fric, S, 0.0, np.inf)
-        x_start = np.r_[sc.start, sc.pusher_start, np.zeros(5)]
+        if model.P:  # contacts between sliders: cone-edge forces, gaps, sliding distances (m)
+            self.FPOS = V.add("f_pos", self.n_force, model.P, 0.0, np.inf)
+            self.FNEG = V.add("f_neg", self.n_force, model.P, 0.0, np.inf)
+            self.SGAP = V.add("s_gap", self.n_cp, model.P, 0.0, reach)
+            self.SPOS = V.add("s_pos", self.n_cp, model.P, 0.0, slip_max)
+            self.SNEG = V.add("s_neg", self.n_cp, model.P, 0.0, slip_max)
+            self.LINE = V.add("line", self.n_np, 2 * len(model.pairs))  # separating lines (phi rad, c m)
+        bodies = sc.bodies
+        x_start = np.r_[np.concatenate([b.start for b in bodies]), sc.pusher_start, np.zeros(3 * model.K + 2)]
         V.bound("X", (0, slice(None)), x_start, x_start)
-        self.goal, tol = np.asarray(sc.goal), np.asarray(sc.goal_tolerance)
-        V.bound("X", (N, slice(0, 3)), self.goal - tol, self.goal + tol)
-        if sc.rest_at_goal:
-            V.bound("X", (N, slice(5, 8)), 0.0, 0.0)
+        self.goals = [np.asarray(b.goal) for b in bodies]
+        self.goal = self.goals[0]
+        for s, b in zip(model.sliders, bodies, strict=True):
+            tol = np.asarray(b.goal_tolerance)
+            V.bound("X", (N, s.q), np.asarray(b.goal) - tol, np.asarray(b.goal) + tol)
+            if sc.rest_at_goal:
+                V.bound("X", (N, s.v), 0.0, 0.0)
         self.xs = [self.X[n, :].T for n in range(N + 1)]
 
     # ------------------------------------------------------------------ contact, non-penetration
@@ -333,13 +346,46 @@ class _Transcription:
             C.pair(lam_i, gap, f"contact[{c}]")
             C.pair(lam_i, slip, f"noslip[{c}]")
 
+    def slider_contact(self, c: int, x: ca.SX, edges: tuple[ca.SX, ca.SX], pair_with=None) -> None:
+        """Contacts between sliders at point c: per vertex-side combo (:class:`PushingModel`)
+        ``gap >= |d|, gap >= |c| - L_k/2``, ``s+ - s- = h w``; the cone-edge forces
+        ``f+, f- >= 0`` act only on the segment (``f+- perp gap``) and slide only as Coulomb
+        friction allows (``s+ perp f-``, ``s- perp f+``: sliding along +t puts the whole
+        force on the cone's + edge). ``pair_with``: the knot forces of a midpoint."""
+        model, C, h = self.model, self.C, self.h
+        geo = [model.vertex_on_side(x, combo)[1:] for combo in model.combos]
+        d, cc, w = (ca.vertcat(*(g[j] for g in geo)) for j in range(3))
+        length = np.array([model.sliders[b].L[k] for _, _, b, k in model.combos])
+        gap, spos, sneg = self.SGAP[c, :].T, self.SPOS[c, :].T, self.SNEG[c, :].T
+        C.tag = f"slider_contact[{c}]"
+        C.geq(gap - d)
+        C.geq(gap + d)
+        C.geq(gap - cc + length / 2)
+        C.geq(gap + cc + length / 2)
+        C.eq(spos - sneg - h * w)
+        for fpos, fneg in pair_with or (edges,):
+            C.pair(fpos, gap, f"slider_contact[{c}]")
+            C.pair(fneg, gap, f"slider_contact[{c}]")
+            C.pair(fneg, spos, f"slider_slide[{c}]")
+            C.pair(fpos, sneg, f"slider_slide[{c}]")
+
+    def edges(self, n: int) -> tuple[ca.SX, ca.SX] | None:
+        """The cone-edge forces ``(f+, f-)`` between sliders at force knot n (None: one slider)."""
+        return (self.FPOS[n, :].T, self.FNEG[n, :].T) if self.model.P else None
+
     def outside(self, j: int, x: ca.SX) -> None:
         """Non-penetration at point j: simplex weights w >= 0, sum w = 1, sum w_k d_k >= 0."""
-        d, _, _ = self.model.side_coordinates(x)
-        C, W = self.C, self.W
+        C, W, model = self.C, self.W, self.model
         C.tag = f"outside[{j}]"
-        C.geq(ca.dot(W[j, :].T, d))
-        C.eq(ca.sum1(W[j, :].T) - 1.0)
+        for s in model.sliders:  # the pusher outside every slider
+            d, _, _ = s.side_coordinates(x)
+            w = W[j, model.sides(s.index)].T
+            C.geq(ca.dot(w, d))
+            C.eq(ca.sum1(w) - 1.0)
+        if model.pairs:  # every two sliders apart
+            C.tag = f"apart[{j}]"
+            for row in model.separation(x, self.LINE[j, :].T):
+                C.geq(row)
 
     # ------------------------------------------------------------------ table friction
     def directions(self, j: int) -> ca.SX:
@@ -371,7 +417,9 @@ class _Transcription:
         N, h, model, C, xs = self.N, self.h, self.model, self.C, self.xs
         U, LAM, FT = self.U, self.LAM, self.FT
         end = self.euler_contact == "end"
+        q, v = slice(0, model.nq), slice(model.nq, model.nx)  # positions and velocities
         for n in range(N):
+            edges = self.edges(n)
             xn, fdir = xs[n], self.directions(n)
             at_rest = n == N - 1 and self.scenario.rest_at_goal
             if not substitute_next_state:
@@ -381,23 +429,27 @@ class _Transcription:
                 # the contact force of step n acts at x_{n+1} (or x_n) and meets its contact rows
                 # there; the friction's lever arms are at q_{n+1}
                 xf = xn1 if end else xn
-                a = model.acceleration(xf, U[n, :].T, LAM[n, :].T, FT[n, :].T, fdir, x_fric=xn1)
+                a = model.acceleration(xf, U[n, :].T, LAM[n, :].T, FT[n, :].T, fdir, x_fric=xn1, edges=edges)
                 C.tag = f"dynamics[{n}]"
-                C.eq(xn1[0:5] - (xn[0:5] + h * xn[5:10]))
-                C.eq(xn1[5:10] - (xn[5:10] + h * a))
+                C.eq(xn1[q] - (xn[q] + h * xn[v]))
+                C.eq(xn1[v] - (xn[v] + h * a))
                 self.contact(n, xf, LAM[n, :].T, FT[n, :].T)
+                if edges is not None:
+                    self.slider_contact(n, xf, edges)
                 continue
             # the same rows written at x_{n+1} = F(x_n, u_n, forces_n) instead of the variable
             # x_{n+1}: every row of step n but its dynamics then involves stage n's variables only
-            q_next = xn[0:5] + h * xn[5:10]
-            x_pos = ca.vertcat(q_next, xn[5:10])  # the positions of x_{n+1} (the acceleration uses positions only)
+            q_next = xn[q] + h * xn[v]
+            x_pos = ca.vertcat(q_next, xn[v])  # the positions of x_{n+1} (the acceleration uses positions only)
             xf = x_pos if end else xn
-            a = model.acceleration(xf, U[n, :].T, LAM[n, :].T, FT[n, :].T, fdir, x_fric=x_pos)
-            x_next = ca.vertcat(q_next, xn[5:10] + h * a)
+            a = model.acceleration(xf, U[n, :].T, LAM[n, :].T, FT[n, :].T, fdir, x_fric=x_pos, edges=edges)
+            x_next = ca.vertcat(q_next, xn[v] + h * a)
             C.tag = f"dynamics[{n}]"
             C.eq(xs[n + 1] - x_next)
             self.friction_link(n, x_next, fdir, at_rest=at_rest)
             self.contact(n, x_next if end else xn, LAM[n, :].T, FT[n, :].T)
+            if edges is not None:
+                self.slider_contact(n, x_next if end else xn, edges)
         for n in range(N + 1):
             self.outside(n, xs[n])
 
@@ -418,12 +470,15 @@ class _Transcription:
             self.V.bound("speed", (j, slice(None)), 0.0, 0.0)
             fdirs[j] = fdirs[1 if j == 0 else 2 * N - 1]
 
-        def f_at(j: int, x: ca.SX, u: ca.SX, lam: ca.SX, ft: ca.SX) -> ca.SX:
-            return self.model.state_derivative(x, u, lam, ft, fdirs[j])
+        def f_at(j: int, x: ca.SX, u: ca.SX, lam: ca.SX, ft: ca.SX, edges) -> ca.SX:
+            return self.model.state_derivative(x, u, lam, ft, fdirs[j], edges)
 
-        fk = [f_at(2 * n, xs[n], U[n, :].T, LAM[n, :].T, FT[n, :].T) for n in range(N + 1)]
+        edges = [self.edges(n) for n in range(N + 1)]
+        fk = [f_at(2 * n, xs[n], U[n, :].T, LAM[n, :].T, FT[n, :].T, edges[n]) for n in range(N + 1)]
         for n in range(N + 1):
             self.contact(2 * n, xs[n], LAM[n, :].T, FT[n, :].T)
+            if edges[n] is not None:
+                self.slider_contact(2 * n, xs[n], edges[n])
             self.outside(2 * n, xs[n])
         for n in range(N):
             xc = XC[n, :].T
@@ -433,33 +488,38 @@ class _Transcription:
             ft_c = (FT[n, :] + FT[n + 1, :]).T / 2
             uc = UC[n, :].T
             xdot_c = hermite_midpoint_slope(xs[n], xs[n + 1], fk[n], fk[n + 1], hs[n])
-            C.eq(xdot_c - f_at(2 * n + 1, xc, uc, lam_c, ft_c))
+            edges_c = (
+                None if edges[n] is None else tuple((a + b) / 2 for a, b in zip(edges[n], edges[n + 1], strict=True))
+            )
+            C.eq(xdot_c - f_at(2 * n + 1, xc, uc, lam_c, ft_c, edges_c))
             self.contact(2 * n + 1, xc, lam_c, ft_c, pair_with=(LAM[n, :].T, LAM[n + 1, :].T))
+            if edges_c is not None:
+                self.slider_contact(2 * n + 1, xc, edges_c, pair_with=(edges[n], edges[n + 1]))
             self.outside(2 * n + 1, xc)
 
     # ------------------------------------------------------------------ objective
     def objective(self) -> ca.SX:
         """sum (e'Q e + u'R u) h + e_N'Q e_N; collocation by Simpson's rule with the midpoints."""
-        sc, N, h, hs, xs, goal = self.scenario, self.N, self.h, self.hs, self.xs, self.goal
+        sc, N, h, hs, xs = self.scenario, self.N, self.h, self.hs, self.xs
         U, XC, UC = self.U, self.XC, self.UC
         Q, R = np.diag(sc.Q), np.diag(sc.R)
-        err = [xs[n][0:3] - goal for n in range(N + 1)]
-        if not self.colloc:
-            return sum(h * (ca.bilin(Q, err[n]) + ca.bilin(R, U[n, :].T)) for n in range(N)) + ca.bilin(Q, err[N])
+        sliders = self.model.sliders
 
-        def running(e, u):
-            return ca.bilin(Q, e) + ca.bilin(R, u)
+        def pose_cost(x: ca.SX) -> ca.SX:  # sum over sliders of e'Q e
+            return sum(ca.bilin(Q, x[s.q] - g) for s, g in zip(sliders, self.goals, strict=True))
+
+        if not self.colloc:
+            return sum(h * (pose_cost(xs[n]) + ca.bilin(R, U[n, :].T)) for n in range(N)) + pose_cost(xs[N])
+
+        def running(x, u):
+            return pose_cost(x) + ca.bilin(R, u)
 
         return sum(
             hs[n]
             / 6
-            * (
-                running(err[n], U[n, :].T)
-                + 4 * running(XC[n, 0:3].T - goal, UC[n, :].T)
-                + running(err[n + 1], U[n + 1, :].T)
-            )
+            * (running(xs[n], U[n, :].T) + 4 * running(XC[n, :].T, UC[n, :].T) + running(xs[n + 1], U[n + 1, :].T))
             for n in range(N)
-        ) + ca.bilin(Q, err[N])
+        ) + pose_cost(xs[N])
 
     # ------------------------------------------------------------------ the MPCC
     def mpcc(self, f: ca.SX, substitute_next_state: bool) -> MPCC:
@@ -495,6 +555,7 @@ class _Transcription:
                 "row_labels": C.rows,
                 "layout": "blocks",
                 "substitute_next_state": substitute_next_state,
+                "sliders": [s.name for s in self.model.sliders],
             },
         )
 

@@ -16,6 +16,7 @@ import numpy as np
 
 from problems import geometry as geo
 from problems.mpcc import MPCC
+from study.verdict.sliders import SLIDER_TOLS, several_slider_metrics
 
 CONSTRAINT_TOL = 1e-6  # max violation of any row or bound (units of the row)
 COMPLEMENTARITY_TOL = 1e-6  # max_i min(|G_i|, |H_i|) and sign violation
@@ -52,6 +53,8 @@ def pushing_trajectory(mpcc: MPCC, x: np.ndarray) -> dict[str, Any]:
         if meta["euler_contact"] == "end"
         else b["X"][:-1],
     }
+    edges = ("f_pos", "f_neg") if "f_pos" in b else ()  # the forces between sliders
+    traj |= {key: b[key] for key in edges}
     if "XC" in b:
         traj |= {
             "tc": (t[:-1] + t[1:]) / 2,
@@ -60,6 +63,7 @@ def pushing_trajectory(mpcc: MPCC, x: np.ndarray) -> dict[str, Any]:
             "lam_c": (b["lam"][:-1] + b["lam"][1:]) / 2,
             "ft_c": (b["ft"][:-1] + b["ft"][1:]) / 2,
         }
+        traj |= {f"{key}_c": (b[key][:-1] + b[key][1:]) / 2 for key in edges}
     return traj
 
 
@@ -159,7 +163,12 @@ def validate(mpcc: MPCC, x: np.ndarray, with_fidelity: bool = True) -> dict[str,
     m["complementarity_product"] = comp["product"]
     m["objective_check"] = mpcc.functions.objective(x, mpcc.p_value)
     checks = {"constraint_violation": CONSTRAINT_TOL, "complementarity": COMPLEMENTARITY_TOL}
-    if mpcc.meta.get("kind") == "pushing":
+    if mpcc.meta.get("kind") == "pushing" and mpcc.meta["scenario"].sliders:
+        sc = mpcc.meta["scenario"]
+        m |= several_slider_metrics(sc, pushing_trajectory(mpcc, x), mpcc.meta["dt"], contact_metrics)
+        checks |= {key: THRESHOLDS[key] for key in (*PUSHER_CHECKS, *SLIDER_TOLS)}
+        # the force replay of several sliders is not written yet: no fidelity verdict
+    elif mpcc.meta.get("kind") == "pushing":
         sc = mpcc.meta["scenario"]
         traj = pushing_trajectory(mpcc, x)
         m |= contact_metrics(sc, traj["X"], traj["lam"], traj["ft"], mpcc.meta["dt"], traj["XF"])
@@ -199,4 +208,5 @@ THRESHOLDS = {
     "goal_excess": GOAL_SLACK,
     "drift_pos": FIDELITY_POS,
     "drift_theta": FIDELITY_THETA,
-}
+} | SLIDER_TOLS
+PUSHER_CHECKS = ("penetration", "force_gap", "cone", "slip", "goal_excess")
