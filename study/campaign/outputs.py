@@ -35,6 +35,9 @@ def trajectory_frame(rec: RunRecord) -> pd.DataFrame:
         ft = np.vstack([ft, traj["ft_c"]])[order]
     n_rows = len(X)
     df = pd.DataFrame({"t": t, "point": kind})
+    sc = rec.mpcc.meta["scenario"]
+    if sc.sliders:
+        return _several_columns(df, sc, traj, order if "XC" in traj else None, X, U, lam, ft)
     for j, name in enumerate(STATE_NAMES):  # the CSV state columns are the model's state names
         df[name] = X[:, j]
     for j, name in enumerate(("ux", "uy")):
@@ -45,6 +48,48 @@ def trajectory_frame(rec: RunRecord) -> pd.DataFrame:
         fn, tt = np.full(n_rows, np.nan), np.full(n_rows, np.nan)
         fn[: len(lam)], tt[: len(ft)] = lam[:, k], ft[:, k]
         df[f"fn_{k}"], df[f"ft_{k}"] = fn, tt
+    return df
+
+
+def _padded(values: np.ndarray, n_rows: int) -> np.ndarray:
+    col = np.full(n_rows, np.nan)
+    col[: len(values)] = values
+    return col
+
+
+def _several_columns(df, sc, traj, order, X, U, lam, ft) -> pd.DataFrame:
+    """The columns of a plan with several sliders: the pusher (``x_p .. vy_p``, ``ux, uy``);
+    per slider ``<name>`` its state ``x_<name> .. omega_<name>`` and the pusher's forces on its
+    sides ``fn_<name>_<k>, ft_<name>_<k>`` (N, its frame); per pair ``<a>_<b>`` the force a
+    exerts on b, ``fx_<a>_<b>, fy_<a>_<b>`` (N, world; b exerts the opposite on a), applied at
+    ``cx_<a>_<b>, cy_<a>_<b>`` (m, world: the mean of the touching vertices weighted by their
+    normal forces; empty without contact). Forces of Euler's step n are on row n."""
+    from study.verdict.sliders import pair_forces
+
+    bodies, K, n_rows = sc.bodies, len(sc.bodies), len(X)
+    nq = 3 * K + 2
+    for j, name in enumerate(("x_p", "y_p")):
+        df[name] = X[:, 3 * K + j]
+    for j, name in enumerate(("vx_p", "vy_p")):
+        df[name] = X[:, nq + 3 * K + j]
+    for j, name in enumerate(("ux", "uy")):
+        df[name] = _padded(U[:, j], n_rows)
+    offsets = np.cumsum([0] + [len(b.vertices) for b in bodies])
+    for i, b in enumerate(bodies):
+        for j, key in enumerate(("x", "y", "theta")):
+            df[f"{key}_{b.name}"] = X[:, 3 * i + j]
+        for j, key in enumerate(("vx", "vy", "omega")):
+            df[f"{key}_{b.name}"] = X[:, nq + 3 * i + j]
+        for k in range(offsets[i + 1] - offsets[i]):
+            df[f"fn_{b.name}_{k}"] = _padded(lam[:, offsets[i] + k], n_rows)
+            df[f"ft_{b.name}_{k}"] = _padded(ft[:, offsets[i] + k], n_rows)
+    forces = pair_forces(sc, traj["XF"], traj["f_pos"], traj["f_neg"])
+    if order is not None:
+        mid = pair_forces(sc, traj["XC"], traj["f_pos_c"], traj["f_neg_c"])
+        forces = {key: np.vstack([v, mid[key]])[order] for key, v in forces.items()}
+    for key, v in forces.items():
+        for j, col in enumerate(("fx", "fy", "cx", "cy")):
+            df[f"{col}_{key}"] = _padded(v[:, j], n_rows)
     return df
 
 

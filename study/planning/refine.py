@@ -35,6 +35,7 @@ import numpy as np
 from problems.mpcc import MPCC
 from problems.pushing.transcription import build
 from study.verdict.replay import lagrange3
+from study.verdict.sliders import plan_states, replay_sliders
 from study.verdict.validate import FIDELITY_POS, FIDELITY_THETA, pushing_trajectory, replay_plan
 
 
@@ -63,7 +64,8 @@ class Refinement:
 
 
 def _interpolants(traj: dict[str, Any]):
-    """Piecewise interpolants of a collocation plan: x(t), u(t) quadratic, lam(t), ft(t) linear."""
+    """Piecewise interpolants of a collocation plan: x(t), u(t) quadratic, the forces (lam, ft and
+    those between sliders) linear."""
     t = traj["t"]
 
     def quad(knot: np.ndarray, mid: np.ndarray):
@@ -76,26 +78,16 @@ def _interpolants(traj: dict[str, Any]):
     def lin(knot: np.ndarray):
         return lambda s: np.array([np.interp(s, t, knot[:, j]) for j in range(knot.shape[1])])
 
-    return {
-        "X": quad(traj["X"], traj["XC"]),
-        "U": quad(traj["U"], traj["UC"]),
-        "lam": lin(traj["lam"]),
-        "ft": lin(traj["ft"]),
-    }
+    forces = {key: lin(traj[key]) for key in ("lam", "ft", "f_pos", "f_neg") if key in traj}
+    return {"X": quad(traj["X"], traj["XC"]), "U": quad(traj["U"], traj["UC"])} | forces
 
 
 def interpolate_plan(traj: dict[str, Any], times: np.ndarray) -> dict[str, np.ndarray]:
-    """Start blocks (X, XC, U, UC, lam, ft) for the knot ``times`` from a collocation plan."""
+    """Start blocks (X, XC, U, UC and the forces) for the knot ``times`` from a collocation plan."""
     f = _interpolants(traj)
     mids = (times[:-1] + times[1:]) / 2
-    return {
-        "X": np.array([f["X"](s) for s in times]),
-        "XC": np.array([f["X"](s) for s in mids]),
-        "U": np.array([f["U"](s) for s in times]),
-        "UC": np.array([f["U"](s) for s in mids]),
-        "lam": np.array([f["lam"](s) for s in times]),
-        "ft": np.array([f["ft"](s) for s in times]),
-    }
+    knots = {key: np.array([f[key](s) for s in times]) for key in f}
+    return knots | {"XC": np.array([f["X"](s) for s in mids]), "UC": np.array([f["U"](s) for s in mids])}
 
 
 def interval_defects(mpcc: MPCC, x: np.ndarray) -> np.ndarray:
@@ -107,14 +99,17 @@ def interval_defects(mpcc: MPCC, x: np.ndarray) -> np.ndarray:
     ``E_n = |d_pos| + |d_vel| (T - t_{n+1})`` (and the same for the angle with omega).
     """
     traj = pushing_trajectory(mpcc, x)
-    t, X = traj["t"], traj["X"]
-    Y = replay_plan(mpcc.meta["scenario"], traj)
-    err = Y - np.c_[X[:, 0:3], X[:, 5:8]]
+    t, X, sc = traj["t"], traj["X"], mpcc.meta["scenario"]
+    if sc.sliders:  # several sliders: each one's defects, the largest charged
+        K = len(sc.bodies)
+        err = (replay_sliders(sc, traj) - plan_states(X, K)).reshape(len(t), K, 6)
+    else:
+        err = (replay_plan(sc, traj) - np.c_[X[:, 0:3], X[:, 5:8]])[:, None, :]
     d = np.diff(err, axis=0)
-    rest = t[-1] - t[1:]
+    rest = (t[-1] - t[1:])[:, None]
     return np.c_[
-        np.hypot(d[:, 0], d[:, 1]) + np.hypot(d[:, 3], d[:, 4]) * rest,
-        np.abs(d[:, 2]) + np.abs(d[:, 5]) * rest,
+        np.max(np.hypot(d[..., 0], d[..., 1]) + np.hypot(d[..., 3], d[..., 4]) * rest, axis=1),
+        np.max(np.abs(d[..., 2]) + np.abs(d[..., 5]) * rest, axis=1),
     ]
 
 
@@ -144,18 +139,12 @@ def refined_problem(mpcc: MPCC, x: np.ndarray, mesh: np.ndarray) -> MPCC:
 
 def euler_start(plan: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """Collocation start blocks from the blocks of an Euler plan on the same mesh with
-    ``euler_contact="start"``: knot states as they are, controls and forces with the last one
-    repeated (step n's force acts at knot n); midpoint states and controls the means of their
+    ``euler_contact="start"``: knot states as they are, controls and forces (the pusher's and
+    those between sliders) with the last one repeated (step n's force acts at knot n); midpoint states and controls the means of their
     neighbours."""
-    X, U, lam, ft = plan["X"], plan["U"], plan["lam"], plan["ft"]
-    return {
-        "X": X,
-        "XC": (X[:-1] + X[1:]) / 2,
-        "U": np.vstack([U, U[-1:]]),
-        "UC": U,
-        "lam": np.vstack([lam, lam[-1:]]),
-        "ft": np.vstack([ft, ft[-1:]]),
-    }
+    X, U = plan["X"], plan["U"]
+    forces = {key: np.vstack([plan[key], plan[key][-1:]]) for key in ("lam", "ft", "f_pos", "f_neg") if key in plan}
+    return {"X": X, "XC": (X[:-1] + X[1:]) / 2, "U": np.vstack([U, U[-1:]]), "UC": U} | forces
 
 
 __all__ = ["Refinement", "euler_start", "interpolate_plan", "interval_defects", "refined_mesh", "refined_problem"]

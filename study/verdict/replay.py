@@ -47,12 +47,13 @@ class SliderDynamics:
         ]
         self.mass, self.inertia = float(scenario.mass), float(scenario.inertia)
 
-    def __call__(self, y, force_body, point_body) -> np.ndarray:
+    def __call__(self, y, force_body, point_body, torque: float = 0.0) -> np.ndarray:
+        """dy/dt; ``torque`` (N m) is a moment about the centre of mass added to ``p_B x F_B``."""
         theta, vx, vy, omega = float(y[2]), float(y[3]), float(y[4]), float(y[5])
         c, s = math.cos(theta), math.sin(theta)
         fbx, fby = float(force_body[0]), float(force_body[1])
         force_x, force_y = c * fbx - s * fby, s * fbx + c * fby
-        torque = float(point_body[0]) * fby - float(point_body[1]) * fbx
+        torque = float(torque) + float(point_body[0]) * fby - float(point_body[1]) * fbx
         reg2 = V_REG * V_REG
         for px, py, mu_load in self.points:
             rx, ry = c * px - s * py, s * px + c * py  # support point, world frame

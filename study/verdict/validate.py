@@ -16,7 +16,7 @@ import numpy as np
 
 from problems import geometry as geo
 from problems.mpcc import MPCC
-from study.verdict.sliders import SLIDER_TOLS, several_slider_metrics
+from study.verdict.sliders import SLIDER_TOLS, plan_states, replay_sliders, several_slider_metrics
 
 CONSTRAINT_TOL = 1e-6  # max violation of any row or bound (units of the row)
 COMPLEMENTARITY_TOL = 1e-6  # max_i min(|G_i|, |H_i|) and sign violation
@@ -151,6 +151,28 @@ def fidelity(scenario, traj: dict[str, Any]) -> dict[str, float]:
     }
 
 
+def sliders_fidelity(scenario, traj: dict[str, Any]) -> dict[str, float]:
+    """Final-pose drift of the several sliders' force replay from the plan (m and rad; the
+    largest over the sliders)."""
+    K = len(scenario.bodies)
+    Y, P = replay_sliders(scenario, traj), plan_states(traj["X"], K)
+    d = (Y[-1] - P[-1]).reshape(K, 6)
+    return {
+        "drift_pos": float(np.max(np.hypot(d[:, 0], d[:, 1]))),
+        "drift_theta": float(np.max(np.abs(d[:, 2]))),
+        "replay_final": Y[-1].reshape(K, 6)[:, 0:3].tolist(),
+    }
+
+
+def _fidelity_checked(compute) -> dict[str, Any]:
+    """The fidelity metrics and the ``faithful`` verdict; an integration failure is a finding, not a crash."""
+    try:
+        m = compute()
+        return m | {"faithful": m["drift_pos"] <= FIDELITY_POS and m["drift_theta"] <= FIDELITY_THETA}
+    except Exception as exc:  # noqa: BLE001
+        return {"faithful": False, "fidelity_error": str(exc)}
+
+
 def validate(mpcc: MPCC, x: np.ndarray, with_fidelity: bool = True) -> dict[str, Any]:
     """All metrics and the two verdicts for a point of ``mpcc`` (in its own variables)."""
     x = np.asarray(x, float).ravel()[: mpcc.nx]
@@ -167,7 +189,8 @@ def validate(mpcc: MPCC, x: np.ndarray, with_fidelity: bool = True) -> dict[str,
         sc = mpcc.meta["scenario"]
         m |= several_slider_metrics(sc, pushing_trajectory(mpcc, x), mpcc.meta["dt"], contact_metrics)
         checks |= {key: THRESHOLDS[key] for key in (*PUSHER_CHECKS, *SLIDER_TOLS)}
-        # the force replay of several sliders is not written yet: no fidelity verdict
+        if with_fidelity:
+            m |= _fidelity_checked(lambda: sliders_fidelity(sc, pushing_trajectory(mpcc, x)))
     elif mpcc.meta.get("kind") == "pushing":
         sc = mpcc.meta["scenario"]
         traj = pushing_trajectory(mpcc, x)
@@ -187,11 +210,7 @@ def validate(mpcc: MPCC, x: np.ndarray, with_fidelity: bool = True) -> dict[str,
             "goal_excess": GOAL_SLACK,
         }
         if with_fidelity:
-            try:
-                m |= fidelity(sc, traj)
-                m["faithful"] = m["drift_pos"] <= FIDELITY_POS and m["drift_theta"] <= FIDELITY_THETA
-            except Exception as exc:  # an integration failure is a finding, not a crash
-                m["faithful"], m["fidelity_error"] = False, str(exc)
+            m |= _fidelity_checked(lambda: fidelity(sc, traj))
     failed = [k for k, tol in checks.items() if not m[k] <= tol]
     m["success"] = not failed
     m["failed_checks"] = failed
