@@ -134,7 +134,7 @@ def initial_guess(mpcc: MPCC, model: SliderModel, overrides: dict[str, np.ndarra
             weights[j, cols.start + int(np.argmax(d[cols]))] = 1.0
     put("w", weights)
     if model.P:
-        _slider_contacts(put, model, xsym, cp, nonpen, np.diff(times).mean())
+        _slider_contacts(put, model, meta, X, cp, float(np.diff(times).mean()))
     # friction: seed s = max(|v|, delta) > 0 ("sqrt"; "huber": its own |v|_delta) (so the link rows v = d s have full rank), d = v / s;
     # complementarity: v = gamma d with gamma >= GAMMA_FLOOR, d = v/gamma (at rest: d = 0, gamma small)
     delta = meta.get("speed_smoothing", 1e-3)
@@ -156,31 +156,50 @@ def initial_guess(mpcc: MPCC, model: SliderModel, overrides: dict[str, np.ndarra
     return np.clip(x0, mpcc.lbx, mpcc.ubx)
 
 
-def _slider_contacts(put, model: PushingModel, xsym: ca.SX, cp: np.ndarray, nonpen: np.ndarray, h: float) -> None:
-    """Start values of the contacts between sliders: no force; gaps and sliding distances of
-    each vertex-side combo as the eased motion gives them; each pair's separating line normal
-    to the line between the two centres, halfway between the polygons' extreme vertices."""
-    geo_ = [model.vertex_on_side(xsym, combo)[1:] for combo in model.combos]
-    combo_fn = ca.Function("combos", [xsym], [ca.vertcat(*(g[j] for g in geo_)) for j in range(3)])
-    length = np.array([model.sliders[b].L[k] for _, _, b, k in model.combos])
-    gaps, spos, sneg = [], [], []
-    for x in cp:
-        d, c, w = (np.asarray(v).ravel() for v in combo_fn(x))
-        gaps.append(np.maximum(np.abs(d), np.abs(c) - length / 2))
-        spos.append(np.maximum(h * w, 0.0))
-        sneg.append(np.maximum(-h * w, 0.0))
+def _slider_contacts(put, model: PushingModel, meta: dict, X: np.ndarray, cp: np.ndarray, h: float) -> None:
+    """Start values of the contacts between sliders at their points (Euler: where step n's force
+    acts; collocation: every knot and midpoint): no force; each pair's separating line normal to
+    the line between the two centres, halfway between the polygons' extreme vertices along it;
+    its contact points the two vertices nearest that line; gaps and slides as they give them.
+    A point's line is offset halfway between the polygons at it (c) and at the next point (c_other)."""
+    if meta["transcription"] == "euler":  # each point's line also separates the step's other end
+        end = meta["euler_contact"] == "end"
+        cp, other = (X[1:], X[:-1]) if end else (X[:-1], X[1:])
+    else:
+        other = np.vstack([cp[1:], cp[-1:]])  # the last point's c_other is fixed (0)
+    lines, alphas, betas, gaps, spos, sneg = [], [], [], [], [], []
+    for x, y in zip(cp, other, strict=True):
+        line, alpha, beta, gap, slide = [], [], [], [], []
+        for a, b in model.pairs:
+            A, B = model.sliders[a], model.sliders[b]
+            qa, qb, va, vb = x[A.q], x[B.q], x[A.v], x[B.v]
+            n = qb[:2] - qa[:2]
+            n = n / max(np.linalg.norm(n), 1e-12)
+            Pa, Pb = qa[:2] + A.V @ geo.rot(qa[2]).T, qb[:2] + B.V @ geo.rot(qb[2]).T
+            Qa, Qb = y[A.q][:2] + A.V @ geo.rot(y[A.q][2]).T, y[B.q][:2] + B.V @ geo.rot(y[B.q][2]).T
+            ia, ib = int(np.argmax(Pa @ n)), int(np.argmin(Pb @ n))
+            phi, c, c_other = (
+                float(np.arctan2(n[1], n[0])),
+                ((Pa @ n).max() + (Pb @ n).min()) / 2,
+                ((Qa @ n).max() + (Qb @ n).min()) / 2,
+            )
+            line += [phi, float(c), float(c_other)]
+            alpha += list(np.eye(A.M)[ia])
+            beta += list(np.eye(B.M)[ib])
+            gap.append(float(np.max(np.abs(Pa[ia] - Pb[ib]))))
+            t = np.array([-n[1], n[0]])
+            vel_b = vb[:2] + vb[2] * np.array([-(Pb[ib] - qb[:2])[1], (Pb[ib] - qb[:2])[0]])
+            vel_a = va[:2] + va[2] * np.array([-(Pa[ia] - qa[:2])[1], (Pa[ia] - qa[:2])[0]])
+            slide.append(h * float(t @ (vel_b - vel_a)))
+        lines.append(line)
+        alphas.append(alpha)
+        betas.append(beta)
+        gaps.append(gap)
+        spos.append(np.maximum(slide, 0.0))
+        sneg.append(np.maximum(np.negative(slide), 0.0))
+    put("line", np.array(lines))
+    put("alpha", np.array(alphas))
+    put("beta", np.array(betas))
     put("s_gap", np.array(gaps))
     put("s_pos", np.array(spos))
     put("s_neg", np.array(sneg))
-    lines = []
-    for x in nonpen:
-        row = []
-        for a, b in model.pairs:
-            A, B = model.sliders[a], model.sliders[b]
-            n = x[B.q][:2] - x[A.q][:2]
-            n = n / max(np.linalg.norm(n), 1e-12)
-            pa = (x[A.q][:2] + A.V @ geo.rot(x[A.q][2]).T) @ n
-            pb = (x[B.q][:2] + B.V @ geo.rot(x[B.q][2]).T) @ n
-            row += [float(np.arctan2(n[1], n[0])), float((pa.max() + pb.min()) / 2)]
-        lines.append(row)
-    put("line", np.array(lines))

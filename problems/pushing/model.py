@@ -37,9 +37,8 @@ With r = 0 the expressions are the point pusher's, term for term.
 Several sliders (:class:`PushingModel`). With K sliders the state is
 ``x = [q_1 .. q_K, p, v_1 .. v_K, v_p]`` (``q_i = (x_i, y_i, theta_i)``, ``v_i`` its rates): the
 one-slider state is its K = 1 case. Slider i's :class:`SliderModel` reads its own slices. Two
-sliders a and b touch where a vertex of one lies on a side of the other; at such a vertex-side
-contact the force on the side's slider b is ``F_B = -lambda n_k + f t_k`` (b's frame) at the
-vertex, and a receives ``-R_b F_B`` there (:meth:`PushingModel.vertex_on_side`).
+sliders a and b are kept apart by a separating line and touch at one point of both, where the
+force between them is normal to that line (:meth:`PushingModel.pair_contact`).
 """
 
 from __future__ import annotations
@@ -188,8 +187,12 @@ class PushingModel:
     slider (``side_offsets``), the table's support points likewise (``support_offsets``); with
     one slider every expression is that slider's :class:`SliderModel` one.
 
-    Vertex-side contacts ``combos``: for every pair a < b, each vertex i of a on each side k of
-    b, then each vertex of b on each side of a, as ``(vertex slider, i, side slider, k)``.
+    Every pair a < b of sliders (``pairs``) has, at each point where it is checked, a separating
+    line ``n.y = c`` with ``n = (cos phi, sin phi)`` pointing from a to b, and one contact: a
+    point ``y_a`` of a and a point ``y_b`` of b, convex combinations of their vertices with
+    weights ``alpha`` and ``beta`` (columns ``alpha_offsets`` / ``beta_offsets`` per pair), and
+    a force ``(f+ + f-) n + mu_s (f+ - f-) t`` on b at ``y_b`` (``t = J n``), the opposite on a
+    at ``y_a``, that may act only where the two points coincide (the transcription's rows).
     """
 
     def __init__(self, scenario) -> None:
@@ -205,14 +208,9 @@ class PushingModel:
         self.L = np.concatenate([s.L for s in self.sliders])
         self.mu_p, self.mu_s = scenario.mu_pusher, scenario.mu_slider
         self.pairs = [(a, b) for a in range(self.K) for b in range(a + 1, self.K)]
-        self.combos = [
-            (i, vi, j, k)
-            for a, b in self.pairs
-            for i, j in ((a, b), (b, a))
-            for vi in range(self.sliders[i].M)
-            for k in range(self.sliders[j].M)
-        ]
-        self.P = len(self.combos)
+        self.P = len(self.pairs)
+        self.alpha_offsets = np.cumsum([0] + [self.sliders[a].M for a, _ in self.pairs])
+        self.beta_offsets = np.cumsum([0] + [self.sliders[b].M for _, b in self.pairs])
 
     def sides(self, index: int) -> slice:
         """Slider ``index``'s columns among the pusher's per-side quantities."""
@@ -221,6 +219,11 @@ class PushingModel:
     def supports(self, index: int) -> slice:
         """Slider ``index``'s rows among the support points."""
         return slice(int(self.support_offsets[index]), int(self.support_offsets[index + 1]))
+
+    def weights(self, j: int) -> tuple[slice, slice]:
+        """Pair j's columns of the contact weights ``alpha`` (a's vertices) and ``beta`` (b's)."""
+        oa, ob = self.alpha_offsets, self.beta_offsets
+        return slice(int(oa[j]), int(oa[j + 1])), slice(int(ob[j]), int(ob[j + 1]))
 
     # ------------------------------------------------------------------ the pusher and the table
     def side_coordinates(self, x: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
@@ -233,56 +236,54 @@ class PushingModel:
         return [v for s in self.sliders for v in s.support_velocities(x)]
 
     # ------------------------------------------------------------------ contacts between sliders
-    def vertex_on_side(self, x: ca.SX, combo: tuple[int, int, int, int]) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
-        """For vertex i of slider a on side k of slider b: the vertex in b's frame ``p_B`` (m), its
-        clearance from the side's line ``d = n_k.(p_B - v_k)``, its coordinate from the side's
-        midpoint ``c = t_k.(p_B - v_k) - L_k/2`` (m) and its sliding velocity along the side
-        ``w = t_k . dp_B/dt`` (m/s)."""
-        a, i, b, k = combo
-        A, B = self.sliders[a], self.sliders[b]
-        qa, va, qb, vb = x[A.q], x[A.v], x[B.q], x[B.v]
-        ra = rot(qa[2]) @ ca.DM(A.V[i])
-        point, point_vel = qa[0:2] + ra, va[0:2] + va[2] * (J @ ra)
-        Rb = rot(qb[2])
-        pb = Rb.T @ (point - qb[0:2])
-        vel_b = Rb.T @ (point_vel - vb[0:2]) - vb[2] * (J @ pb)
-        rel = pb - B.V[k]
-        d = ca.dot(ca.DM(B.n[k]), rel)
-        c = ca.dot(ca.DM(B.t[k]), rel) - B.L[k] / 2
-        w = ca.dot(ca.DM(B.t[k]), vel_b)
-        return pb, d, c, w
+    def vertices_world(self, x: ca.SX, index: int) -> list[ca.SX]:
+        """Slider ``index``'s vertices in the world frame (m)."""
+        s = self.sliders[index]
+        q = x[s.q]
+        R = rot(q[2])
+        return [q[0:2] + R @ ca.DM(v) for v in s.V]
 
-    def contact_wrenches(self, x: ca.SX, fpos: ca.SX, fneg: ca.SX) -> list[tuple[ca.SX, ca.SX]]:
-        """(world force (N), torque (N m)) on each slider from the contacts between sliders, with
-        the friction-cone edge forces ``f+ , f- >= 0`` of each combo: ``lambda = f+ + f-``,
-        ``f = mu_s (f+ - f-)`` on the side's slider, the opposite on the vertex's."""
+    def point_velocity(self, x: ca.SX, index: int, y: ca.SX) -> ca.SX:
+        """The velocity of slider ``index``'s material point at world point y (m/s)."""
+        s = self.sliders[index]
+        q, v = x[s.q], x[s.v]
+        return v[0:2] + v[2] * (J @ (y - q[0:2]))
+
+    def pair_contact(self, x: ca.SX, j: int, line: ca.SX, alpha: ca.SX, beta: ca.SX):
+        """Pair j's contact at x: its points ``y_a = sum alpha_i P_i(a)``, ``y_b = sum beta_i
+        P_i(b)`` (m, world), the line's normal n and tangent t, and the sliding velocity of b's
+        point past a's along t, ``w = t.(v_b(y_b) - v_a(y_a))`` (m/s)."""
+        a, b = self.pairs[j]
+        phi = line[0]
+        n = ca.vertcat(ca.cos(phi), ca.sin(phi))
+        t = J @ n
+        ya = sum(alpha[i] * P for i, P in enumerate(self.vertices_world(x, a)))
+        yb = sum(beta[i] * P for i, P in enumerate(self.vertices_world(x, b)))
+        w = ca.dot(t, self.point_velocity(x, b, yb) - self.point_velocity(x, a, ya))
+        return ya, yb, n, t, w
+
+    def separation(self, x: ca.SX, j: int, line: ca.SX) -> list[ca.SX]:
+        """Pair j apart at x: ``c - n.P >= 0`` at every vertex P of a, ``n.P - c >= 0`` at every
+        vertex of b (``line = (phi, c)``): two convex polygons are apart iff such a line exists."""
+        a, b = self.pairs[j]
+        n = ca.vertcat(ca.cos(line[0]), ca.sin(line[0]))
+        return [line[1] - ca.dot(n, P) for P in self.vertices_world(x, a)] + [
+            ca.dot(n, P) - line[1] for P in self.vertices_world(x, b)
+        ]
+
+    def contact_wrenches(self, x: ca.SX, contacts) -> list[tuple[ca.SX, ca.SX]]:
+        """(world force (N), torque about the centre of mass (N m)) on each slider from the
+        contacts between sliders; ``contacts`` holds per pair ``(line, alpha, beta, f+, f-)``:
+        ``(f+ + f-) n + mu_s (f+ - f-) t`` on b at ``y_b``, the opposite on a at ``y_a``."""
         out = [(ca.SX.zeros(2), ca.SX.zeros(1)) for _ in range(self.K)]
-        for j, combo in enumerate(self.combos):
-            a, i, b, k = combo
-            B = self.sliders[b]
-            pb, _, _, _ = self.vertex_on_side(x, combo)
-            fb = -(fpos[j] + fneg[j]) * ca.DM(B.n[k]) + self.mu_s * (fpos[j] - fneg[j]) * ca.DM(B.t[k])
-            Rb = rot(x[B.q][2])
-            fw = Rb @ fb
-            ra = rot(x[self.sliders[a].q][2]) @ ca.DM(self.sliders[a].V[i])
-            out[b] = (out[b][0] + fw, out[b][1] + cross(pb, fb))
-            out[a] = (out[a][0] - fw, out[a][1] - cross(ra, fw))
+        for j, (line, alpha, beta, fpos, fneg) in enumerate(contacts):
+            a, b = self.pairs[j]
+            ya, yb, n, t, _ = self.pair_contact(x, j, line, alpha, beta)
+            force = (fpos + fneg) * n + self.mu_s * (fpos - fneg) * t
+            qa, qb = x[self.sliders[a].q], x[self.sliders[b].q]
+            out[b] = (out[b][0] + force, out[b][1] + cross(yb - qb[0:2], force))
+            out[a] = (out[a][0] - force, out[a][1] - cross(ya - qa[0:2], force))
         return out
-
-    def separation(self, x: ca.SX, line: ca.SX) -> list[ca.SX]:
-        """Per pair (a, b): with the separating line ``n = (cos phi, sin phi)``, ``n.y = c``
-        (``line`` holds ``phi, c`` per pair), ``c - n.P >= 0`` at every vertex P of a and
-        ``n.P - c >= 0`` at every vertex of b (world frame): two convex polygons are apart iff
-        such a line exists."""
-        rows = []
-        for j, (a, b) in enumerate(self.pairs):
-            phi, c = line[2 * j], line[2 * j + 1]
-            n = ca.vertcat(ca.cos(phi), ca.sin(phi))
-            for sign, s in ((1.0, self.sliders[a]), (-1.0, self.sliders[b])):
-                q = x[s.q]
-                R = rot(q[2])
-                rows += [sign * (c - ca.dot(n, q[0:2] + R @ ca.DM(v))) for v in s.V]
-        return rows
 
     # ------------------------------------------------------------------ dynamics
     def acceleration(
@@ -293,21 +294,19 @@ class PushingModel:
         ft: ca.SX,
         fdir: ca.SX,
         x_fric: ca.SX | None = None,
-        edges: tuple[ca.SX, ca.SX] | None = None,
+        contacts=None,
     ) -> ca.SX:
         """``[a_1, alpha_1, .., a_K, alpha_K, a_p]``: each slider's :meth:`SliderModel.acceleration`
-        under its sides' pusher forces, its supports' friction and (``edges`` = ``(f+, f-)``) the
-        other sliders' contact forces at ``x``."""
-        wrenches = self.contact_wrenches(x, *edges) if edges is not None and self.P else [None] * self.K
+        under its sides' pusher forces, its supports' friction and the other sliders' contact
+        forces (``contacts``, :meth:`contact_wrenches`) at ``x``."""
+        wrenches = self.contact_wrenches(x, contacts) if contacts else [None] * self.K
         acc = []
         for s, wrench in zip(self.sliders, wrenches, strict=True):
             sides, sup = self.sides(s.index), self.supports(s.index)
             acc.append(s.acceleration(x, u, lam[sides], ft[sides], fdir[sup, :], x_fric, wrench)[0:3])
         return ca.vertcat(*acc, u)
 
-    def state_derivative(
-        self, x: ca.SX, u: ca.SX, lam: ca.SX, ft: ca.SX, fdir: ca.SX, edges: tuple[ca.SX, ca.SX] | None = None
-    ) -> ca.SX:
+    def state_derivative(self, x: ca.SX, u: ca.SX, lam: ca.SX, ft: ca.SX, fdir: ca.SX, contacts=None) -> ca.SX:
         """xdot = f(x, u, forces) for the continuous-time model."""
-        a = self.acceleration(x, u, lam, ft, fdir, edges=edges)
+        a = self.acceleration(x, u, lam, ft, fdir, contacts=contacts)
         return ca.vertcat(x[self.nq : self.nx], a)

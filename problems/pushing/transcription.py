@@ -305,13 +305,19 @@ class _Transcription:
         self.W = V.add("w", self.n_np, M, 0.0, 1.0)
         self.DIR = V.add("fdir", self.n_fric, 2 * S, -1.0, 1.0)
         self.SPD = V.add("speed", self.n_fric, S, 0.0, np.inf)
-        if model.P:  # contacts between sliders: cone-edge forces, gaps, sliding distances (m)
+        if model.P:  # contacts between sliders (model.PushingModel): forces, lines, points, slacks
             self.FPOS = V.add("f_pos", self.n_force, model.P, 0.0, np.inf)
             self.FNEG = V.add("f_neg", self.n_force, model.P, 0.0, np.inf)
+            # per pair: the separating line's phi (rad), its offset c at the point and c_other at the
+            # other end of the motion the point starts or ends (m): Euler's step, collocation's next point
+            self.LINE = V.add("line", self.n_cp, 3 * model.P)
+            if colloc:  # the last point has no next one
+                V.bound("line", (self.n_cp - 1, slice(2, None, 3)), 0.0, 0.0)
+            self.ALPHA = V.add("alpha", self.n_cp, int(model.alpha_offsets[-1]), 0.0, 1.0)
+            self.BETA = V.add("beta", self.n_cp, int(model.beta_offsets[-1]), 0.0, 1.0)
             self.SGAP = V.add("s_gap", self.n_cp, model.P, 0.0, reach)
             self.SPOS = V.add("s_pos", self.n_cp, model.P, 0.0, slip_max)
             self.SNEG = V.add("s_neg", self.n_cp, model.P, 0.0, slip_max)
-            self.LINE = V.add("line", self.n_np, 2 * len(model.pairs))  # separating lines (phi rad, c m)
         bodies = sc.bodies
         x_start = np.r_[np.concatenate([b.start for b in bodies]), sc.pusher_start, np.zeros(3 * model.K + 2)]
         V.bound("X", (0, slice(None)), x_start, x_start)
@@ -346,32 +352,61 @@ class _Transcription:
             C.pair(lam_i, gap, f"contact[{c}]")
             C.pair(lam_i, slip, f"noslip[{c}]")
 
-    def slider_contact(self, c: int, x: ca.SX, edges: tuple[ca.SX, ca.SX], pair_with=None) -> None:
-        """Contacts between sliders at point c: per vertex-side combo (:class:`PushingModel`)
-        ``gap >= |d|, gap >= |c| - L_k/2``, ``s+ - s- = h w``; the cone-edge forces
-        ``f+, f- >= 0`` act only on the segment (``f+- perp gap``) and slide only as Coulomb
-        friction allows (``s+ perp f-``, ``s- perp f+``: sliding along +t puts the whole
-        force on the cone's + edge). ``pair_with``: the knot forces of a midpoint."""
+    def slider_contact(self, c: int, x: ca.SX, forces: tuple[ca.SX, ca.SX], pair_with=None) -> None:
+        """Every pair of sliders at point c (:class:`~problems.pushing.model.PushingModel`):
+        apart by its separating line; its contact points ``y_a``, ``y_b`` convex combinations of
+        the vertices; ``gap >= |y_a - y_b|`` (per coordinate), ``s+ - s- = h w``; the cone-edge
+        forces ``f+, f- >= 0`` act only where the points coincide (``f+- perp gap``) and slide
+        only as Coulomb friction allows (``f+ perp s+``, ``f- perp s-``: b sliding along +t past
+        a leaves only the - edge's force). ``pair_with``: a midpoint's two knot forces."""
         model, C, h = self.model, self.C, self.h
-        geo = [model.vertex_on_side(x, combo)[1:] for combo in model.combos]
-        d, cc, w = (ca.vertcat(*(g[j] for g in geo)) for j in range(3))
-        length = np.array([model.sliders[b].L[k] for _, _, b, k in model.combos])
-        gap, spos, sneg = self.SGAP[c, :].T, self.SPOS[c, :].T, self.SNEG[c, :].T
         C.tag = f"slider_contact[{c}]"
-        C.geq(gap - d)
-        C.geq(gap + d)
-        C.geq(gap - cc + length / 2)
-        C.geq(gap + cc + length / 2)
-        C.eq(spos - sneg - h * w)
-        for fpos, fneg in pair_with or (edges,):
-            C.pair(fpos, gap, f"slider_contact[{c}]")
-            C.pair(fneg, gap, f"slider_contact[{c}]")
-            C.pair(fneg, spos, f"slider_slide[{c}]")
-            C.pair(fpos, sneg, f"slider_slide[{c}]")
+        for j in range(model.P):
+            line = self.LINE[c, 3 * j : 3 * j + 2].T
+            wa, wb = model.weights(j)
+            alpha, beta = self.ALPHA[c, wa].T, self.BETA[c, wb].T
+            ya, yb, _, _, w = model.pair_contact(x, j, line, alpha, beta)
+            gap, spos, sneg = self.SGAP[c, j], self.SPOS[c, j], self.SNEG[c, j]
+            for row in model.separation(x, j, line):
+                C.geq(row)
+            C.eq(ca.sum1(alpha) - 1.0)
+            C.eq(ca.sum1(beta) - 1.0)
+            C.geq(gap - (ya - yb))
+            C.geq(gap + (ya - yb))
+            C.eq(spos - sneg - h * w)
+            for fpos, fneg in pair_with or (forces,):
+                C.pair(fpos[j], gap, f"slider_contact[{c}]")
+                C.pair(fneg[j], gap, f"slider_contact[{c}]")
+                C.pair(fpos[j], spos, f"slider_slide[{c}]")
+                C.pair(fneg[j], sneg, f"slider_slide[{c}]")
 
-    def edges(self, n: int) -> tuple[ca.SX, ca.SX] | None:
+    def apart(self, j_line: int, x: ca.SX) -> None:
+        """Every pair of sliders apart at x, the other end of the motion at point ``j_line``, by
+        that point's separating lines moved to their offsets ``c_other``: two sliders that one
+        line separates at the start of a motion and the same line, shifted, at its end are apart
+        all along it (exact for translations), so a plan cannot pass one slider through another
+        between its points."""
+        self.C.tag = f"apart[{j_line}]"
+        for j in range(self.model.P):
+            line = ca.vertcat(self.LINE[j_line, 3 * j], self.LINE[j_line, 3 * j + 2])
+            for row in self.model.separation(x, j, line):
+                self.C.geq(row)
+
+    def forces(self, n: int) -> tuple[ca.SX, ca.SX] | None:
         """The cone-edge forces ``(f+, f-)`` between sliders at force knot n (None: one slider)."""
         return (self.FPOS[n, :].T, self.FNEG[n, :].T) if self.model.P else None
+
+    def contacts(self, c: int, forces: tuple[ca.SX, ca.SX] | None):
+        """Per pair ``(line, alpha, beta, f+, f-)`` at contact point c, for the dynamics."""
+        if forces is None:
+            return None
+        model = self.model
+        out = []
+        for j in range(model.P):
+            wa, wb = model.weights(j)
+            line = self.LINE[c, 3 * j : 3 * j + 2].T
+            out.append((line, self.ALPHA[c, wa].T, self.BETA[c, wb].T, forces[0][j], forces[1][j]))
+        return out
 
     def outside(self, j: int, x: ca.SX) -> None:
         """Non-penetration at point j: simplex weights w >= 0, sum w = 1, sum w_k d_k >= 0."""
@@ -382,10 +417,6 @@ class _Transcription:
             w = W[j, model.sides(s.index)].T
             C.geq(ca.dot(w, d))
             C.eq(ca.sum1(w) - 1.0)
-        if model.pairs:  # every two sliders apart
-            C.tag = f"apart[{j}]"
-            for row in model.separation(x, self.LINE[j, :].T):
-                C.geq(row)
 
     # ------------------------------------------------------------------ table friction
     def directions(self, j: int) -> ca.SX:
@@ -419,7 +450,8 @@ class _Transcription:
         end = self.euler_contact == "end"
         q, v = slice(0, model.nq), slice(model.nq, model.nx)  # positions and velocities
         for n in range(N):
-            edges = self.edges(n)
+            forces = self.forces(n)
+            contacts = self.contacts(n, forces)
             xn, fdir = xs[n], self.directions(n)
             at_rest = n == N - 1 and self.scenario.rest_at_goal
             if not substitute_next_state:
@@ -429,27 +461,29 @@ class _Transcription:
                 # the contact force of step n acts at x_{n+1} (or x_n) and meets its contact rows
                 # there; the friction's lever arms are at q_{n+1}
                 xf = xn1 if end else xn
-                a = model.acceleration(xf, U[n, :].T, LAM[n, :].T, FT[n, :].T, fdir, x_fric=xn1, edges=edges)
+                a = model.acceleration(xf, U[n, :].T, LAM[n, :].T, FT[n, :].T, fdir, x_fric=xn1, contacts=contacts)
                 C.tag = f"dynamics[{n}]"
                 C.eq(xn1[q] - (xn[q] + h * xn[v]))
                 C.eq(xn1[v] - (xn[v] + h * a))
                 self.contact(n, xf, LAM[n, :].T, FT[n, :].T)
-                if edges is not None:
-                    self.slider_contact(n, xf, edges)
+                if forces is not None:
+                    self.slider_contact(n, xf, forces)
+                    self.apart(n, xn if end else xn1)  # the step's line separates both its ends
                 continue
             # the same rows written at x_{n+1} = F(x_n, u_n, forces_n) instead of the variable
             # x_{n+1}: every row of step n but its dynamics then involves stage n's variables only
             q_next = xn[q] + h * xn[v]
             x_pos = ca.vertcat(q_next, xn[v])  # the positions of x_{n+1} (the acceleration uses positions only)
             xf = x_pos if end else xn
-            a = model.acceleration(xf, U[n, :].T, LAM[n, :].T, FT[n, :].T, fdir, x_fric=x_pos, edges=edges)
+            a = model.acceleration(xf, U[n, :].T, LAM[n, :].T, FT[n, :].T, fdir, x_fric=x_pos, contacts=contacts)
             x_next = ca.vertcat(q_next, xn[v] + h * a)
             C.tag = f"dynamics[{n}]"
             C.eq(xs[n + 1] - x_next)
             self.friction_link(n, x_next, fdir, at_rest=at_rest)
             self.contact(n, x_next if end else xn, LAM[n, :].T, FT[n, :].T)
-            if edges is not None:
-                self.slider_contact(n, x_next if end else xn, edges)
+            if forces is not None:
+                self.slider_contact(n, x_next if end else xn, forces)
+                self.apart(n, xn if end else x_next)  # the step's line separates both its ends
         for n in range(N + 1):
             self.outside(n, xs[n])
 
@@ -470,15 +504,15 @@ class _Transcription:
             self.V.bound("speed", (j, slice(None)), 0.0, 0.0)
             fdirs[j] = fdirs[1 if j == 0 else 2 * N - 1]
 
-        def f_at(j: int, x: ca.SX, u: ca.SX, lam: ca.SX, ft: ca.SX, edges) -> ca.SX:
-            return self.model.state_derivative(x, u, lam, ft, fdirs[j], edges)
+        def f_at(j: int, x: ca.SX, u: ca.SX, lam: ca.SX, ft: ca.SX, forces) -> ca.SX:
+            return self.model.state_derivative(x, u, lam, ft, fdirs[j], self.contacts(j, forces))
 
-        edges = [self.edges(n) for n in range(N + 1)]
-        fk = [f_at(2 * n, xs[n], U[n, :].T, LAM[n, :].T, FT[n, :].T, edges[n]) for n in range(N + 1)]
+        forces = [self.forces(n) for n in range(N + 1)]
+        fk = [f_at(2 * n, xs[n], U[n, :].T, LAM[n, :].T, FT[n, :].T, forces[n]) for n in range(N + 1)]
         for n in range(N + 1):
             self.contact(2 * n, xs[n], LAM[n, :].T, FT[n, :].T)
-            if edges[n] is not None:
-                self.slider_contact(2 * n, xs[n], edges[n])
+            if forces[n] is not None:
+                self.slider_contact(2 * n, xs[n], forces[n])
             self.outside(2 * n, xs[n])
         for n in range(N):
             xc = XC[n, :].T
@@ -488,13 +522,15 @@ class _Transcription:
             ft_c = (FT[n, :] + FT[n + 1, :]).T / 2
             uc = UC[n, :].T
             xdot_c = hermite_midpoint_slope(xs[n], xs[n + 1], fk[n], fk[n + 1], hs[n])
-            edges_c = (
-                None if edges[n] is None else tuple((a + b) / 2 for a, b in zip(edges[n], edges[n + 1], strict=True))
-            )
-            C.eq(xdot_c - f_at(2 * n + 1, xc, uc, lam_c, ft_c, edges_c))
+            forces_c = None
+            if forces[n] is not None:
+                forces_c = tuple((a + b) / 2 for a, b in zip(forces[n], forces[n + 1], strict=True))
+            C.eq(xdot_c - f_at(2 * n + 1, xc, uc, lam_c, ft_c, forces_c))
             self.contact(2 * n + 1, xc, lam_c, ft_c, pair_with=(LAM[n, :].T, LAM[n + 1, :].T))
-            if edges_c is not None:
-                self.slider_contact(2 * n + 1, xc, edges_c, pair_with=(edges[n], edges[n + 1]))
+            if forces_c is not None:
+                self.slider_contact(2 * n + 1, xc, forces_c, pair_with=(forces[n], forces[n + 1]))
+                self.apart(2 * n, xc)  # each point's lines also separate the next point's sliders
+                self.apart(2 * n + 1, xs[n + 1])
             self.outside(2 * n + 1, xc)
 
     # ------------------------------------------------------------------ objective

@@ -62,8 +62,8 @@ def _several_columns(df, sc, traj, order, X, U, lam, ft) -> pd.DataFrame:
     per slider ``<name>`` its state ``x_<name> .. omega_<name>`` and the pusher's forces on its
     sides ``fn_<name>_<k>, ft_<name>_<k>`` (N, its frame); per pair ``<a>_<b>`` the force a
     exerts on b, ``fx_<a>_<b>, fy_<a>_<b>`` (N, world; b exerts the opposite on a), applied at
-    ``cx_<a>_<b>, cy_<a>_<b>`` (m, world: the mean of the touching vertices weighted by their
-    normal forces; empty without contact). Forces of Euler's step n are on row n."""
+    ``cx_<a>_<b>, cy_<a>_<b>`` (m, world; empty without contact). Forces of Euler's step n are
+    on row n."""
     from study.verdict.sliders import pair_forces
 
     bodies, K, n_rows = sc.bodies, len(sc.bodies), len(X)
@@ -83,9 +83,10 @@ def _several_columns(df, sc, traj, order, X, U, lam, ft) -> pd.DataFrame:
         for k in range(offsets[i + 1] - offsets[i]):
             df[f"fn_{b.name}_{k}"] = _padded(lam[:, offsets[i] + k], n_rows)
             df[f"ft_{b.name}_{k}"] = _padded(ft[:, offsets[i] + k], n_rows)
-    forces = pair_forces(sc, traj["XF"], traj["f_pos"], traj["f_neg"])
+    keys = ("f_pos", "f_neg", "line", "alpha", "beta")
+    forces = pair_forces(sc, traj["XF"], *(traj[k] for k in keys))
     if order is not None:
-        mid = pair_forces(sc, traj["XC"], traj["f_pos_c"], traj["f_neg_c"])
+        mid = pair_forces(sc, traj["XC"], *(traj[f"{k}_c"] for k in keys))
         forces = {key: np.vstack([v, mid[key]])[order] for key, v in forces.items()}
     for key, v in forces.items():
         for j, col in enumerate(("fx", "fy", "cx", "cy")):

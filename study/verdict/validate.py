@@ -55,6 +55,12 @@ def pushing_trajectory(mpcc: MPCC, x: np.ndarray) -> dict[str, Any]:
     }
     edges = ("f_pos", "f_neg") if "f_pos" in b else ()  # the forces between sliders
     traj |= {key: b[key] for key in edges}
+    if edges:  # and their contact geometry at the points where they act (line: also the last knot's)
+        colloc = meta["transcription"] == "collocation"
+        geometry = {key: b[key][0::2] if colloc else b[key] for key in ("line", "alpha", "beta")}
+        traj |= geometry
+        if colloc:
+            traj |= {f"{key}_c": b[key][1::2] for key in ("line", "alpha", "beta")}
     if "XC" in b:
         traj |= {
             "tc": (t[:-1] + t[1:]) / 2,

@@ -1,6 +1,6 @@
 """Several sliders: the [[sliders]] schema and its refusals, and the contact model between
-sliders against closed-form mechanics (Newton's third law, the moment balance about any point,
-kinematics by finite differences, separating axes)."""
+sliders against closed-form mechanics (Newton's third law, the moment balance, kinematics by
+finite differences, separating axes)."""
 
 from __future__ import annotations
 
@@ -87,48 +87,69 @@ def model():
     return PushingModel(load_scenario("convoy"))
 
 
-def _functions(model):
-    x = ca.SX.sym("x", model.nx)
-    fp, fn = ca.SX.sym("fp", model.P), ca.SX.sym("fn", model.P)
-    wr = model.contact_wrenches(x, fp, fn)
-    wrench = ca.Function("w", [x, fp, fn], [ca.vertcat(*(ca.vertcat(f, t) for f, t in wr))])
-    geo_ = [model.vertex_on_side(x, c)[1:] for c in model.combos]
-    kin = ca.Function("k", [x], [ca.vertcat(*(g[j] for g in geo_)) for j in range(3)])
-    return wrench, kin
+def _wrench_function(model):
+    x, line = ca.SX.sym("x", model.nx), ca.SX.sym("line", 2)
+    alpha, beta = ca.SX.sym("alpha", 4), ca.SX.sym("beta", 4)
+    fp, fn = ca.SX.sym("fp"), ca.SX.sym("fn")
+    wr = model.contact_wrenches(x, [(line, alpha, beta, fp, fn)])
+    ya, yb, n, t, w = model.pair_contact(x, 0, line, alpha, beta)
+    args = [x, line, alpha, beta, fp, fn]
+    wrench = ca.Function("w", args, [ca.vertcat(*(ca.vertcat(f, tq) for f, tq in wr))])
+    return wrench, ca.Function("k", [x, line, alpha, beta], [ya, yb, w])
 
 
 def test_contact_forces_between_sliders_balance_force_and_moment(model):
-    # equal and opposite at one point: the total force and the moment about the origin vanish
-    wrench, _ = _functions(model)
+    # equal and opposite: the total force vanishes, and the total moment about the origin is
+    # (y_b - y_a) x F, which vanishes where the two contact points coincide
+    wrench, kin = _wrench_function(model)
     rng = np.random.default_rng(3)
     for _ in range(5):
         x = rng.normal(scale=0.1, size=model.nx)
-        w = np.asarray(wrench(x, rng.uniform(0, 2, model.P), rng.uniform(0, 2, model.P))).reshape(model.K, 3)
-        force = w[:, :2].sum(0)
+        line = rng.normal(size=2)
+        alpha, beta = np.eye(4)[rng.integers(4)], np.eye(4)[rng.integers(4)]
+        ya, _, _ = (np.asarray(v).ravel() for v in kin(x, line, alpha, beta))
+        qb = x[model.sliders[1].q]  # b moved so that its chosen vertex sits on a's chosen vertex
+        x[3:5] = ya - geo.rot(qb[2]) @ model.sliders[1].V[int(np.argmax(beta))]
+        fp, fn = rng.uniform(0, 2, 2)
+        w = np.asarray(wrench(x, line, alpha, beta, fp, fn)).reshape(model.K, 3)
         moment = sum(w[i, 2] + geo.cross2(x[3 * i : 3 * i + 2], w[i, :2]) for i in range(model.K))
-        assert np.abs(force).max() < 1e-12 and abs(moment) < 1e-12
+        assert np.abs(w[:, :2].sum(0)).max() < 1e-12 and abs(moment) < 1e-12
+        n = np.array([np.cos(line[0]), np.sin(line[0])])
+        assert w[1, :2] @ n == pytest.approx(fp + fn)  # the normal force pushes b along n
+        assert w[1, :2] @ np.array([-n[1], n[0]]) == pytest.approx(0.3 * (fp - fn))  # mu_s = 0.3
 
 
-def test_vertex_side_kinematics_match_finite_differences_and_plane_geometry(model):
-    _, kin = _functions(model)
+def test_the_sliding_velocity_is_the_contact_points_relative_velocity(model):
+    # w = t.(d/dt y_b - d/dt y_a) with the weights held: finite differences along the motion
+    _, kin = _wrench_function(model)
     rng = np.random.default_rng(4)
     x = rng.normal(scale=0.1, size=model.nx)
-    d, c, w = (np.asarray(v).ravel() for v in kin(x))
-    xdot = np.r_[x[model.nq :], np.zeros(model.nq)]  # positions move with the velocities
+    line, alpha, beta = rng.normal(size=2), rng.dirichlet(np.ones(4)), rng.dirichlet(np.ones(4))
+    xdot = np.r_[x[model.nq :], np.zeros(model.nq)]
     eps = 1e-7
-    _, c1, _ = (np.asarray(v).ravel() for v in kin(x + eps * xdot))
-    _, c0, _ = (np.asarray(v).ravel() for v in kin(x - eps * xdot))
-    np.testing.assert_allclose((c1 - c0) / (2 * eps), w, atol=1e-7)
-    for j, (a, vi, b, k) in enumerate(model.combos):  # d: the vertex's distance from the side's line
-        A, B = model.sliders[a], model.sliders[b]
-        qa, qb = x[A.q], x[B.q]
-        point = qa[:2] + geo.rot(qa[2]) @ A.V[vi]
-        normal = geo.rot(qb[2]) @ B.n[k]
-        assert d[j] == pytest.approx(normal @ (point - (qb[:2] + geo.rot(qb[2]) @ B.V[k])), abs=1e-12)
+    plus = [np.asarray(v).ravel() for v in kin(x + eps * xdot, line, alpha, beta)]
+    minus = [np.asarray(v).ravel() for v in kin(x - eps * xdot, line, alpha, beta)]
+    t = np.array([-np.sin(line[0]), np.cos(line[0])])
+    rel = ((plus[1] - minus[1]) - (plus[0] - minus[0])) / (2 * eps)
+    assert float(np.asarray(kin(x, line, alpha, beta)[2]).item()) == pytest.approx(t @ rel, abs=1e-7)
+
+
+def test_no_separating_line_exists_for_overlapping_sliders(model):
+    x, line = ca.SX.sym("x", model.nx), ca.SX.sym("line", 2)
+    rows = ca.Function("s", [x, line], [ca.vertcat(*model.separation(x, 0, line))])
+    state = np.zeros(model.nx)
+    for b_at, apart in (([0.09, 0.03], False), ([0.11, 0.03], True)):
+        state[3:5] = b_at
+        best = -np.inf
+        for phi in np.linspace(-np.pi, np.pi, 721):
+            g = np.asarray(rows(state, [phi, 0.0])).ravel()  # c - n.P_a, n.P_b - c at c = 0
+            best = max(best, (g[:4].min() + g[4:].min()) / 2)  # the best offset's smaller margin
+        assert (best >= -1e-9) == apart
 
 
 def test_the_guess_keeps_the_sliders_apart_on_a_separating_line():
     mpcc = build_pushing(load_scenario("convoy"), transcription="euler")
     rows = np.asarray(ca.Function("g", [mpcc.x], [mpcc.g])(mpcc.x0)).ravel()
     apart = np.array([label.startswith("apart") for label in mpcc.meta["row_labels"]])
-    assert apart.sum() == (mpcc.meta["knots"] + 1) * 8 and rows[apart].min() >= -1e-12
+    sep = np.array([label.startswith(("apart", "slider_contact")) for label in mpcc.meta["row_labels"]])
+    assert apart.sum() == mpcc.meta["knots"] * 8 and rows[apart].min() >= -1e-12 and sep.sum() > apart.sum()
