@@ -77,6 +77,7 @@ MAX_TURN = 2 * math.pi  # rad, |goal angle - start angle|
 CENTROID_TOL = 1e-4  # relative to the polygon's size: hand-typed coordinates are a few um off (centroid, support points, centre of pressure)
 NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")  # a file-name-safe name (it names output folders)
 SLIDER_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*")  # a slider's name: it names trajectory columns
+SLIDER_FIELDS = ("vertices", "mass", "inertia", "support_points", "support_loads", "start", "goal", "goal_tolerance")
 OVERLAP_TOL = 1e-9  # m, two sliders whose polygons overlap deeper than this at a start or goal are refused
 
 
@@ -152,7 +153,13 @@ class Scenario:
         return self.horizon / self.knots
 
     def with_(self, **changes: Any) -> Scenario:
-        """A copy with some fields changed (re-validated)."""
+        """A copy with some fields changed (re-validated). With several sliders their own fields
+        are changed through ``sliders`` (a tuple of :class:`Slider`), not the flat ones."""
+        own = [k for k in changes if k in SLIDER_FIELDS]
+        if self.sliders and own:
+            raise ScenarioError(
+                f"{own[0]}: with [[sliders]] each slider has its own {own[0]}; pass changed sliders=(...) instead"
+            )
         data = asdict(self) | changes
         return validate(_to_raw(data), source=self.source)
 

@@ -150,6 +150,11 @@ def _read_plan(args: argparse.Namespace):
     try:
         doc = json.loads((plan / "result.json").read_text(encoding="utf-8"))
         scenario = Scenario.from_dict(doc["scenario"])
+        if scenario.sliders:
+            raise UsageError(
+                f"PLAN_DIR: the plan in {plan} moves {len(scenario.sliders)} sliders; Drake execution "
+                "takes plans of one slider"
+            )
         frame = pd.read_csv(plan / "trajectory.csv")
         rows = {c: frame[c].to_numpy(float) for c in ("t", "x_s", "y_s", "theta_s", "x_p", "y_p", "vx_p", "vy_p")}
         # the plan's other columns (the slider's velocities, u, the forces; may be empty) for feedback

@@ -25,7 +25,9 @@ def test_a_slider_passed_through_another_between_knots_is_caught():
     X = mpcc.unpack(x0)["X"].copy()
     X[:, 0:3] = 0.0
     X[6:, 0] = 0.25
-    m = validate(mpcc, initial_guess(mpcc, PushingModel(mpcc.meta["scenario"]), overrides={"X": X}), with_fidelity=False)
+    m = validate(
+        mpcc, initial_guess(mpcc, PushingModel(mpcc.meta["scenario"]), overrides={"X": X}), with_fidelity=False
+    )
     assert m["slider_overlap"] == 0.0  # apart at every knot
     assert m["slider_sweep"] > 0.005 and "slider_sweep" in m["failed_checks"]
 
@@ -34,7 +36,9 @@ def test_an_overlap_at_a_knot_is_caught():
     mpcc, x0 = _plan("convoy")
     X = mpcc.unpack(x0)["X"].copy()
     X[5, 0] = X[5, 3] - 0.09  # a 1 cm into b at knot 5
-    m = validate(mpcc, initial_guess(mpcc, PushingModel(mpcc.meta["scenario"]), overrides={"X": X}), with_fidelity=False)
+    m = validate(
+        mpcc, initial_guess(mpcc, PushingModel(mpcc.meta["scenario"]), overrides={"X": X}), with_fidelity=False
+    )
     assert abs(m["slider_overlap"] - 0.01) < 1e-9 and "slider_overlap" in m["failed_checks"]
 
 
@@ -43,7 +47,9 @@ def test_a_force_between_sliders_apart_or_against_the_slide_is_caught():
     b = mpcc.unpack(x0)
     fpos = b["f_pos"].copy()
     fpos[4] = 1.0
-    m = validate(mpcc, initial_guess(mpcc, PushingModel(mpcc.meta["scenario"]), overrides={"f_pos": fpos}), with_fidelity=False)
+    m = validate(
+        mpcc, initial_guess(mpcc, PushingModel(mpcc.meta["scenario"]), overrides={"f_pos": fpos}), with_fidelity=False
+    )
     assert m["slider_force_gap"] > 0.01 and "slider_force_gap" in m["failed_checks"]
     # the same force on touching squares, b sliding along +t past a: only the - edge may push
     X = b["X"].copy()
