@@ -88,6 +88,23 @@ contact-point acceleration that no contact force can meet
 (The seed's printed cubic coefficient ``b`` is inconsistent with these midpoint formulas,
 which follow from the Hermite conditions; we use the midpoint formulas.)
 
+Several sliders (:class:`~problems.pushing.model.PushingModel`). The pusher's rows above are
+written for every slider's sides, and its non-penetration with one simplex per slider. At every
+contact point c each pair (a, b) of sliders has a separating line ``(phi, c_line, c_other)``,
+contact weights ``alpha`` (a's vertices) and ``beta`` (b's), cone-edge forces ``f+, f- >= 0``
+(at the force knots, means at midpoints) and slacks::
+
+    c_line - n.P >= 0 (P of a),   n.P - c_line >= 0 (P of b)          (apart, at c)
+    the same with c_other at the other end of the motion (Euler: the step's other knot;
+    collocation: the next point), so that no slider passes through another between points
+    sum alpha = sum beta = 1,   gap >= |y_a - y_b|,   s+ - s- = h w
+    0 <= f+- perp gap >= 0,   0 <= f+ perp s+ >= 0,   0 <= f- perp s- >= 0
+
+with ``y_a = sum alpha_i P_i(a)``, ``y_b = sum beta_i P_i(b)`` and ``w`` b's sliding velocity
+past a along the line's tangent; the force ``(f+ + f-) n + mu_s (f+ - f-) t`` acts on b at
+``y_b`` and its opposite on a at ``y_a``. The cost sums every slider's pose error. With one
+slider none of these rows is written.
+
 Cost (seed IV.A): ``sum_{n<N} (e_n'Q e_n + u_n'R u_n) h + e_N'Q e_N`` with ``e_n`` the slider
 pose error to the goal (Euler); collocation integrates the same running cost by Simpson's
 rule, ``sum_n h_n/6 (l_n + 4 l_c + l_{n+1})``, plus the same terminal term. Start state fixed;

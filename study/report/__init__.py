@@ -236,6 +236,16 @@ def _write_tables(out: Path, records: list[dict]) -> dict:
     }
 
 
+def _several_sliders(name: str) -> bool:
+    """Whether the shipped scenario ``name`` has several sliders (False for one not shipped)."""
+    from problems import ScenarioError, load_scenario
+
+    try:
+        return bool(load_scenario(name).sliders)
+    except ScenarioError:
+        return False
+
+
 def _write_figures(out: Path, records: list[dict], data: dict, with_animation: bool):
     """The report's figures under ``out/figures``: (file, caption) of each one made, and the scaling slopes."""
     df, stages, iters = data["df"], data["stages"], data["iters"]
@@ -255,6 +265,12 @@ def _write_figures(out: Path, records: list[dict], data: dict, with_animation: b
             if gif:
                 atomic_write(fig / "plan.gif", gif)
                 made.append(("plan.gif", "Animation of the fastest valid seed plan."))
+    several = [r for r in records if r.get("success") and _several_sliders(r["config"]["scenario"])]
+    if with_animation and several:
+        gif = figures.animation(min(several, key=lambda r: r.get("wall_time") or 1e9))
+        if gif:
+            atomic_write(fig / "sliders.gif", gif)
+            made.append(("sliders.gif", "Animation of the fastest valid plan with several sliders."))
     # Ipopt's plan on every scenario, per transcription (seed friction, scholtes)
     for tr in ("euler", "collocation"):
         per = [

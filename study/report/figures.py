@@ -206,10 +206,12 @@ def sparsity(scenario, knots: int = 10) -> bytes:
 
 
 def animation(rec: dict[str, Any], frames_per_knot: int = 4) -> bytes | None:
-    """GIF of a plan: the slider and pusher moving, the push force drawn as an arrow."""
+    """GIF of a plan: every slider and the pusher moving (states interpolated linearly between
+    knots), with one slider the push force drawn as an arrow."""
     from matplotlib.animation import FuncAnimation, PillowWriter
 
     from problems import geometry as geo
+    from study.campaign.plots import SLIDER_COLOURS
     from study.verdict.validate import push_forces_body, pushing_trajectory
 
     if not rec.get("x"):
@@ -217,39 +219,42 @@ def animation(rec: dict[str, Any], frames_per_knot: int = 4) -> bytes | None:
     mpcc = _mpcc_of(rec)
     sc = mpcc.meta["scenario"]
     traj = pushing_trajectory(mpcc, np.asarray(rec["x"], float))
-    X = traj["X"]
-    fb = push_forces_body(sc, traj["lam"], traj["ft"])
+    X, bodies = traj["X"], sc.bodies
+    K = len(bodies)
+    fb = None if sc.sliders else push_forces_body(sc, traj["lam"], traj["ft"])
     tt = np.linspace(0, len(X) - 1, (len(X) - 1) * frames_per_knot + 1)
     Xi = np.stack([np.interp(tt, np.arange(len(X)), X[:, k]) for k in range(X.shape[1])], axis=1)
-    V = np.asarray(sc.vertices)
+    xs_cols, ys_cols = [3 * i for i in range(K + 1)], [3 * i + 1 for i in range(K + 1)]  # sliders, then the pusher
     fig, ax = plt.subplots(figsize=(5, 4.5))
-    lo = np.minimum(X[:, [0, 3]].min(), X[:, [1, 4]].min()) - 0.1
-    hi = np.maximum(X[:, [0, 3]].max(), X[:, [1, 4]].max()) + 0.1
-    ax.set_xlim(X[:, [0, 3]].min() - 0.08, X[:, [0, 3]].max() + 0.08)
-    ax.set_ylim(X[:, [1, 4]].min() - 0.08, X[:, [1, 4]].max() + 0.08)
-    del lo, hi
+    ax.set_xlim(X[:, xs_cols].min() - 0.08, X[:, xs_cols].max() + 0.08)
+    ax.set_ylim(X[:, ys_cols].min() - 0.08, X[:, ys_cols].max() + 0.08)
     ax.set_aspect("equal")
     ax.grid(alpha=0.3)
-    goal = np.asarray(sc.goal)
-    gp = goal[:2] + V @ geo.rot(goal[2]).T
-    ax.plot(*np.vstack([gp, gp[:1]]).T, "b--", lw=1)
-    (body,) = ax.plot([], [], "r-", lw=1.5)
+    outlines = []
+    for i, b in enumerate(bodies):
+        colour = plt.get_cmap(SLIDER_COLOURS[i % len(SLIDER_COLOURS)])(0.8) if K > 1 else "r"
+        V = np.asarray(b.vertices)
+        gp = np.asarray(b.goal[:2]) + V @ geo.rot(b.goal[2]).T
+        ax.plot(*np.vstack([gp, gp[:1]]).T, "--", color="b" if K == 1 else colour, lw=1)
+        outlines.append(ax.plot([], [], "-", color=colour, lw=1.5)[0])
     (pusher,) = ax.plot([], [], "o", ms=7, mfc="none", mec="tab:green")
     arrow = ax.annotate("", xy=(0, 0), xytext=(0, 0), arrowprops={"arrowstyle": "->", "color": "k"})
     label = ax.set_title("", fontsize=9)
 
     def frame(i):
         xs = Xi[i]
-        R = geo.rot(xs[2])
-        poly = xs[:2] + V @ R.T
-        body.set_data(*np.vstack([poly, poly[:1]]).T)
-        pusher.set_data([xs[3]], [xs[4]])
-        k = min(int(tt[i]), len(fb) - 1)
-        f = R @ fb[k] * 0.02
-        arrow.set_position(xs[3:5])
-        arrow.xy = xs[3:5] + f
+        for j, (b, outline) in enumerate(zip(bodies, outlines, strict=True)):
+            q = xs[3 * j : 3 * j + 3]
+            poly = q[:2] + np.asarray(b.vertices) @ geo.rot(q[2]).T
+            outline.set_data(*np.vstack([poly, poly[:1]]).T)
+        p = xs[3 * K : 3 * K + 2]
+        pusher.set_data([p[0]], [p[1]])
+        if fb is not None:
+            k = min(int(tt[i]), len(fb) - 1)
+            arrow.set_position(p)
+            arrow.xy = p + geo.rot(xs[2]) @ fb[k] * 0.02
         label.set_text(f"{rec['config']['scenario']} / {rec['config']['solver']}: t = {tt[i] * sc.dt:.2f} s")
-        return body, pusher, arrow, label
+        return (*outlines, pusher, arrow, label)
 
     anim = FuncAnimation(fig, frame, frames=len(tt), blit=False)
     import tempfile
