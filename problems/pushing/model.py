@@ -174,7 +174,8 @@ class SliderModel:
         return ca.vertcat(force / self.m, torque / self.I, u)
 
     def state_derivative(self, x: ca.SX, u: ca.SX, lam: ca.SX, ft: ca.SX, fdir: ca.SX) -> ca.SX:
-        """xdot = f(x, u, forces) for the continuous-time model."""
+        """xdot = f(x, u, forces) for the continuous-time model of one slider (several:
+        :meth:`PushingModel.state_derivative`)."""
         a = self.acceleration(x, u, lam, ft, fdir)
         return ca.vertcat(x[self.v], x[self.vp], a[0:3], a[3:5])
 
