@@ -35,6 +35,14 @@ def test_a_plan_that_did_not_validate_still_writes_every_sliders_columns(tmp_pat
     assert json.loads((out / "result.json").read_text())["scenario"]["sliders"][1]["name"] == "b"
 
 
+def test_execute_refuses_a_several_slider_plan_naming_why(tmp_path, capsys):
+    out = tmp_path / "o"
+    main(["solve", "convoy", "--transcription", "euler", "--time-limit", "0.001", "--no-figure", "--out", str(out)])
+    capsys.readouterr()
+    assert main(["execute", str(out)]) == 2
+    assert "moves 2 sliders" in capsys.readouterr().err
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["convoy", "tool", "pass_by"])
 def test_each_several_slider_scenario_has_a_valid_euler_plan(name):
