@@ -64,7 +64,7 @@ def _several_columns(df, sc, traj, order, X, U, lam, ft) -> pd.DataFrame:
     exerts on b, ``fx_<a>_<b>, fy_<a>_<b>`` (N, world; b exerts the opposite on a), applied at
     ``cx_<a>_<b>, cy_<a>_<b>`` (m, world; empty without contact). Forces of Euler's step n are
     on row n."""
-    from study.verdict.sliders import pair_forces
+    from study.verdict.sliders import CONTACT_KEYS, pair_forces
 
     bodies, K, n_rows = sc.bodies, len(sc.bodies), len(X)
     nq = 3 * K + 2
@@ -83,7 +83,7 @@ def _several_columns(df, sc, traj, order, X, U, lam, ft) -> pd.DataFrame:
         for k in range(offsets[i + 1] - offsets[i]):
             df[f"fn_{b.name}_{k}"] = _padded(lam[:, offsets[i] + k], n_rows)
             df[f"ft_{b.name}_{k}"] = _padded(ft[:, offsets[i] + k], n_rows)
-    keys = ("f_pos", "f_neg", "line", "alpha", "beta")
+    keys = CONTACT_KEYS
     forces = pair_forces(sc, traj["XF"], *(traj[k] for k in keys))
     if order is not None:
         mid = pair_forces(sc, traj["XC"], *(traj[f"{k}_c"] for k in keys))

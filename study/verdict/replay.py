@@ -88,12 +88,14 @@ def integrate(
     scenario,
     deadline: float | None = None,
     method: str = METHODS[0],
+    torque=None,
 ) -> np.ndarray:
-    """Integrate over t_span with force/point given as constants or callables of t; raises
-    ReplayTimeout after ``deadline`` (a ``time.perf_counter()`` value; default
-    REPLAY_TIME_LIMIT from now)."""
+    """Integrate over t_span with force/point (and an added moment ``torque``, N m) given as
+    constants or callables of t; raises ReplayTimeout after ``deadline`` (a
+    ``time.perf_counter()`` value; default REPLAY_TIME_LIMIT from now)."""
     fb = force_body if callable(force_body) else _constant(force_body)
     pb = point_body if callable(point_body) else _constant(point_body)
+    tq = torque if callable(torque) else _constant(0.0 if torque is None else torque)
     deadline = time.perf_counter() + REPLAY_TIME_LIMIT if deadline is None else deadline
 
     dynamics = SliderDynamics(scenario)
@@ -101,7 +103,7 @@ def integrate(
     def rhs(t: float, y: np.ndarray) -> np.ndarray:
         if time.perf_counter() > deadline:
             raise ReplayTimeout(f"replay integration ({method}) exceeded {REPLAY_TIME_LIMIT} s")
-        return dynamics(y, fb(t), pb(t))
+        return dynamics(y, fb(t), pb(t), tq(t)[0])
 
     sol = solve_ivp(rhs, t_span, y0, method=method, rtol=RTOL, atol=ATOL)
     if not sol.success:

@@ -27,11 +27,11 @@ from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from problems import geometry as geo
-from study.verdict.replay import ATOL, METHODS, REPLAY_TIME_LIMIT, RTOL, ReplayTimeout, SliderDynamics, lagrange3
+from study.verdict.replay import METHODS, REPLAY_TIME_LIMIT, ReplayTimeout, integrate, lagrange3
 
+CONTACT_KEYS = ("f_pos", "f_neg", "line", "alpha", "beta")  # a trajectory's forces and contact geometry between sliders
 SLIDER_TOLS = {
     "slider_overlap": 1e-6,  # m
     "slider_sweep": 1e-6,  # m
@@ -151,7 +151,7 @@ def several_slider_metrics(scenario, traj: dict[str, Any], h: float, contact_met
     bodies, K = scenario.bodies, len(scenario.bodies)
     offsets = np.cumsum([0] + [len(b.vertices) for b in bodies])
     m: dict[str, float] = {}
-    keys = ("f_pos", "f_neg", "line", "alpha", "beta")
+    keys = CONTACT_KEYS
     groups = [(traj["X"], traj["XF"], traj["lam"], traj["ft"], *(traj[k] for k in keys))]
     if "XC" in traj:
         groups.append((traj["XC"], traj["XC"], traj["lam_c"], traj["ft_c"], *(traj[f"{k}_c"] for k in keys)))
@@ -243,7 +243,7 @@ def replay_sliders(scenario, traj: dict[str, Any]) -> np.ndarray:
     transcription assumes: Euler's step n constant over the step, collocation's through knot,
     midpoint and knot (Lagrange). The sliders' replays are independent given the wrenches."""
     K, t = len(scenario.bodies), traj["t"]
-    keys = ("f_pos", "f_neg", "line", "alpha", "beta")
+    keys = CONTACT_KEYS
     W = slider_wrenches(scenario, traj["XF"], traj["lam"], traj["ft"], *(traj[k] for k in keys))
     Wc = None
     if traj["interpolation"] == "quadratic":
@@ -251,23 +251,18 @@ def replay_sliders(scenario, traj: dict[str, Any]) -> np.ndarray:
     Y0 = plan_states(traj["X"][:1], K)[0]
     out = np.zeros((len(t), 6 * K))
     for i, body in enumerate(scenario.bodies):
-        dyn = SliderDynamics(SimpleNamespace(**vars_of(body), mu_table=scenario.mu_table))
+        mass_data = SimpleNamespace(**vars_of(body), mu_table=scenario.mu_table)
         failures = []
         for method in METHODS:
             try:
-                out[:, 6 * i : 6 * i + 6] = _replay_one(
-                    dyn, t, Y0[6 * i : 6 * i + 6], W[:, i], None if Wc is None else Wc[:, i], method
-                )
+                Wi = None if Wc is None else Wc[:, i]
+                out[:, 6 * i : 6 * i + 6] = _replay_one(mass_data, t, Y0[6 * i : 6 * i + 6], W[:, i], Wi, method)
                 break
             except ReplayTimeout as exc:
                 failures.append(str(exc))
         else:
             raise RuntimeError("; ".join(failures))
     return out
-
-
-def _held(value: np.ndarray):
-    return lambda s: value
 
 
 def vars_of(body) -> dict[str, Any]:
@@ -280,24 +275,21 @@ def vars_of(body) -> dict[str, Any]:
     }
 
 
-def _replay_one(dyn, t: np.ndarray, y0: np.ndarray, W: np.ndarray, Wc: np.ndarray | None, method: str) -> np.ndarray:
-    """One slider's states at the knots under the wrench rows ``W`` (and midpoints ``Wc``)."""
+def _replay_one(
+    mass_data, t: np.ndarray, y0: np.ndarray, W: np.ndarray, Wc: np.ndarray | None, method: str
+) -> np.ndarray:
+    """One slider's states at the knots under the body-frame wrench rows ``W`` (force, moment;
+    and midpoints ``Wc``), by :func:`study.verdict.replay.integrate` with the force at the centre
+    of mass and the moment added."""
     deadline = time.perf_counter() + REPLAY_TIME_LIMIT
     y, out = np.asarray(y0, float), [np.asarray(y0, float)]
-    zero = (0.0, 0.0)
     for n in range(len(t) - 1):
-        w = _held(W[n]) if Wc is None else lagrange3(W[n], Wc[n], W[n + 1], t[n], t[n + 1])
-
-        def rhs(s: float, yy: np.ndarray, w=w) -> np.ndarray:
-            if time.perf_counter() > deadline:
-                raise ReplayTimeout(f"replay integration ({method}) exceeded {REPLAY_TIME_LIMIT} s")
-            f = w(s)
-            return dyn(yy, (f[0], f[1]), zero, f[2])
-
-        sol = solve_ivp(rhs, (t[n], t[n + 1]), y, method=method, rtol=RTOL, atol=ATOL)
-        if not sol.success:
-            raise RuntimeError(f"replay integration failed: {sol.message}")
-        y = sol.y[:, -1]
+        if Wc is None:
+            force, torque = W[n, :2], W[n, 2]
+        else:
+            w = lagrange3(W[n], Wc[n], W[n + 1], t[n], t[n + 1])
+            force, torque = (lambda s, w=w: w(s)[:2]), (lambda s, w=w: w(s)[2:])
+        y = integrate(y, (t[n], t[n + 1]), force, (0.0, 0.0), mass_data, deadline, method, torque)
         out.append(y)
     return np.array(out)
 
