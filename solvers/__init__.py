@@ -17,7 +17,13 @@ try:
     from solvers import ipopt as _ipopt
 
     REGISTRY["ipopt"] = BackendInfo(
-        "ipopt", _ipopt.solve, "Ipopt interior point via CasADi nlpsol", True, _ipopt.check_options, tolerance="tol"
+        "ipopt",
+        _ipopt.solve,
+        "Ipopt interior point via CasADi nlpsol",
+        True,
+        _ipopt.check_options,
+        tolerance="tol",
+        euler_schedule=_ipopt.EULER_SCHEDULE,
     )
 except ImportError as exc:  # pragma: no cover - casadi is a hard dependency
     MISSING["ipopt"] = str(exc)

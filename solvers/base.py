@@ -107,6 +107,12 @@ class BackendInfo:
     layout: str = "blocks"  # the transcription layout the backend reads (problems.pushing.transcription)
     schedule: str = "scholtes"  # the relaxation scheme used when none is given (study.planning.schedules)
     tolerance: str | None = None  # the option that sets its convergence tolerance (a schedule's stage_tol)
+    euler_schedule: str | None = None  # the scheme for Euler transcriptions, where it differs from ``schedule``
+
+    def default_schedule(self, transcription: str | None = None) -> str:
+        """The scheme used when none is given, for a pushing task of this transcription (None: any
+        other MPCC)."""
+        return self.euler_schedule if transcription == "euler" and self.euler_schedule else self.schedule
 
 
 def failed(message: str, x0: np.ndarray, status: str = "error", raw: str | None = None) -> SolverResult:

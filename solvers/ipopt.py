@@ -26,6 +26,12 @@ import numpy as np
 from problems.mpcc import NLP
 from solvers.base import COMMON_OPTIONS, SolverResult
 
+# Ipopt's default relaxation scheme for Euler transcriptions: Anitescu's elastic mode (one slack
+# on every pair's product, penalised) reaches an exactly complementary point in its first stages,
+# in fewer iterations than scholtes's sigma ladder (docs/decisions/schedules.md); collocation and
+# other MPCCs keep scholtes.
+EULER_SCHEDULE = "elastic-inf"
+
 DEFAULTS: dict[str, Any] = {
     "max_iter": 3000,
     "tol": 1e-8,

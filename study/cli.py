@@ -298,7 +298,8 @@ def _cmd_solve(args: argparse.Namespace) -> int:
                 raise UsageError(f"--knots: must be between 2 and {MAX_KNOTS}, got {args.knots}")
             scenario = scenario.with_(knots=args.knots)
         backend = get(args.solver)
-        schedule = schedule_from(backend.schedule if args.schedule is None else _schedule_arg(args.schedule))
+        default = backend.default_schedule(args.transcription)
+        schedule = schedule_from(default if args.schedule is None else _schedule_arg(args.schedule))
         if not (args.time_limit > 0 and args.time_limit < float("inf")):
             raise UsageError(f"--time-limit: must be a positive number of seconds, got {args.time_limit}")
         out = args.out or Path("out") / f"{scenario.name}_{args.transcription}_{args.friction}_N{scenario.knots}"

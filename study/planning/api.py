@@ -90,7 +90,8 @@ def solve(
 ) -> RunRecord:
     """Solve an MPCC or a pushing scenario (name, path or Scenario) and validate the result.
 
-    ``schedule`` None is the backend's own default (``BackendInfo.schedule``).
+    ``schedule`` None is the backend's own default for the transcription
+    (``BackendInfo.default_schedule``).
     ``time_limit`` counts the CPU seconds of this process and of its ended children
     (:func:`solvers.base.cpu_seconds`), so that a verdict does not depend on the machine's
     load; ``wall_time`` is recorded beside it.
@@ -100,8 +101,9 @@ def solve(
     (:mod:`study.planning.refine`) until the plan is faithful (a finer plan that is not valid ends it);
     the most faithful valid plan it met is returned. ``False`` solves on the given mesh only.
     """
-    if schedule is None:  # the backend's own default scheme (scholtes; FATROP: penalty)
-        schedule = REGISTRY[solver].schedule if solver in REGISTRY else "scholtes"
+    if schedule is None:  # the backend's own default scheme (scholtes; FATROP: penalty; Ipopt on Euler: elastic-inf)
+        pushing = transcription if not isinstance(problem, MPCC) else None
+        schedule = REGISTRY[solver].default_schedule(pushing) if solver in REGISTRY else "scholtes"
     run_ = _Solve(solver, schedule_from(schedule), options, time_limit, with_fidelity)
     mpcc = run_.problem(problem, transcription, friction, knots)
     tries = run_.starts(problem, mpcc, transcription, friction, knots, x0)

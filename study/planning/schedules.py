@@ -377,7 +377,8 @@ def _polish(mpcc: MPCC, backend, out: ScheduleRun, options, accept, max_iter: in
     )
     out.trace += [t | {"stage": len(out.stages) - 1} for t in res.trace]
     if ok:
-        out.x, out.objective, out.raw_status, out.polished = res.x, res.objective, res.raw_status, True
+        out.x, out.objective, out.polished = res.x, res.objective, True
+        out.status, out.raw_status = res.status, res.raw_status
 
 
 __all__ = ["Schedule", "Stage", "ScheduleRun", "schedule_from", "run", "polish_from", "RULES"]

@@ -120,6 +120,27 @@ def test_recovery_is_bounded():
     assert rec.status == "error" and not rec.success
 
 
+def test_an_accepted_polish_sets_the_runs_status():
+    """Relaxed stages that stop short (usable points, status max_iter) and a polish that converges
+    and is accepted: the run's status and raw status are the polish's, not the last stage's."""
+    ipopt = solvers.get("ipopt")
+
+    def stalling(nlp, x0, p, **kw):
+        res = ipopt.solve(nlp, x0, p, **kw)
+        if not nlp.name.endswith("/branch"):
+            res.status, res.raw_status = "max_iter", "Maximum_Iterations_Exceeded"
+        return res
+
+    solvers.REGISTRY["stalling"] = BackendInfo("stalling", stalling, "test: relaxed stages stop short", True)
+    try:
+        rec = solve(PROBLEMS["kth3"](), solver="stalling", schedule={"scheme": "scholtes", "max_stages": 2})
+    finally:
+        del solvers.REGISTRY["stalling"]
+    assert [s["status"] for s in rec.stages] == ["max_iter", "max_iter", "converged"]
+    assert rec.stages[-1]["kind"] == "polish" and rec.stages[-1]["accepted"] and rec.success
+    assert (rec.status, rec.raw_status) == ("converged", "Solve_Succeeded")
+
+
 def test_polish_fixes_the_branch_of_a_coarse_relaxed_point():
     """One scholtes stage at sigma = 1e-2 leaves kth3 about 1e-2 from complementarity; polish makes it exact."""
     mpcc = PROBLEMS["kth3"]()
