@@ -145,18 +145,20 @@ def _read_plan(args: argparse.Namespace):
     import pandas as pd
 
     from problems import Scenario, ScenarioError
+    from study.execution.contact import pose_columns
 
     plan = args.plan
     try:
         doc = json.loads((plan / "result.json").read_text(encoding="utf-8"))
         scenario = Scenario.from_dict(doc["scenario"])
-        if scenario.sliders:
+        if scenario.sliders and args.controller != "open-loop":
             raise UsageError(
-                f"PLAN_DIR: the plan in {plan} moves {len(scenario.sliders)} sliders; Drake execution "
-                "takes plans of one slider"
+                f"--controller {args.controller}: the plan in {plan} moves {len(scenario.sliders)} sliders; "
+                "feedback linearises one slider's model, so such a plan runs with --controller open-loop"
             )
         frame = pd.read_csv(plan / "trajectory.csv")
-        rows = {c: frame[c].to_numpy(float) for c in ("t", "x_s", "y_s", "theta_s", "x_p", "y_p", "vx_p", "vy_p")}
+        columns = ["t", *(c for cols in pose_columns(scenario) for c in cols), "x_p", "y_p", "vx_p", "vy_p"]
+        rows = {c: frame[c].to_numpy(float) for c in columns}
         # the plan's other columns (the slider's velocities, u, the forces; may be empty) for feedback
         extra = {c: pd.to_numeric(frame[c], errors="coerce").to_numpy(float) for c in frame.columns if c != "point"}
     except FileNotFoundError as exc:

@@ -28,13 +28,43 @@ def plan_offset(scenario: Scenario) -> float:
     return 0.0 if scenario.pusher_radius else PUSHER_RADIUS
 
 
+def pose_columns(scenario: Scenario) -> list[tuple[str, str, str]]:
+    """The ``trajectory.csv`` columns of each slider's pose (x, y, theta): ``x_s, y_s, theta_s``
+    for one slider, ``x_<name>, y_<name>, theta_<name>`` for several."""
+    if not scenario.sliders:
+        return [("x_s", "y_s", "theta_s")]
+    return [(f"x_{b.name}", f"y_{b.name}", f"theta_{b.name}") for b in scenario.bodies]
+
+
+def slider_rows(scenario: Scenario, rows: dict[str, np.ndarray], index: int) -> dict[str, np.ndarray]:
+    """Slider ``index``'s view of a several-slider plan's rows in one slider's column names (its
+    pose as ``x_s, y_s, theta_s``, the pusher's forces on its sides as ``fn_k, ft_k``)."""
+    b = scenario.bodies[index]
+    out = {k: rows[k] for k in ("t", "x_p", "y_p")}
+    for one, own in zip(("x_s", "y_s", "theta_s"), pose_columns(scenario)[index], strict=True):
+        out[one] = rows[own]
+    for k in range(len(b.vertices)):
+        for kind in ("fn", "ft"):
+            if f"{kind}_{b.name}_{k}" in rows:
+                out[f"{kind}_{k}"] = rows[f"{kind}_{b.name}_{k}"]
+    return out
+
+
 def contact_normals(scenario: Scenario, rows: dict[str, np.ndarray]) -> np.ndarray:
     """2 x R world directions in which the sphere's centre sits from the plan's pusher point:
     where the plan pushes, the normals of the sides weighted by their planned normal forces
     (a corner push takes the force-weighted bisector); elsewhere the direction from the
     boundary to the point, or, for a point on the boundary without force, the direction of
-    the nearest row in time that has one (none if no row has one)."""
-    V = np.asarray(scenario.vertices, float)
+    the nearest row in time that has one (none if no row has one). With several sliders, each
+    row takes the normal of the slider the plan pushes there (the largest planned normal force),
+    or, without force, of the slider whose boundary is nearest the pusher point."""
+    if scenario.sliders:
+        return _several_normals(scenario, rows)
+    return _normals(np.asarray(scenario.vertices, float), rows)
+
+
+def _normals(V: np.ndarray, rows: dict[str, np.ndarray]) -> np.ndarray:
+    """:func:`contact_normals` of one slider of vertices ``V`` (body frame)."""
     tangents, normals, _ = geo.side_frames(V)
     n_rows = len(rows["t"])
 
@@ -71,4 +101,39 @@ def contact_normals(scenario: Scenario, rows: dict[str, np.ndarray]) -> np.ndarr
     return out
 
 
-__all__ = ["FORCE_ON", "PUSHER_RADIUS", "contact_normals", "plan_offset", "sphere_radius"]
+def _several_normals(scenario: Scenario, rows: dict[str, np.ndarray]) -> np.ndarray:
+    bodies = scenario.bodies
+    views = [slider_rows(scenario, rows, i) for i in range(len(bodies))]
+    normals = [_normals(np.asarray(b.vertices, float), v) for b, v in zip(bodies, views, strict=True)]
+    force = np.column_stack(
+        [
+            sum((np.nan_to_num(np.asarray(v.get(f"fn_{k}", 0.0), float)) for k in range(len(b.vertices))), 0.0)
+            * np.ones(len(rows["t"]))
+            for b, v in zip(bodies, views, strict=True)
+        ]
+    )
+    distance = np.column_stack(
+        [
+            [
+                geo.closest_boundary_point(
+                    np.asarray(b.vertices, float),
+                    geo.rot(v["theta_s"][j]).T @ np.array([v["x_p"][j] - v["x_s"][j], v["y_p"][j] - v["y_s"][j]]),
+                )[1]
+                for j in range(len(rows["t"]))
+            ]
+            for b, v in zip(bodies, views, strict=True)
+        ]
+    )
+    which = np.where(force.max(axis=1) > FORCE_ON, np.argmax(force, axis=1), np.argmin(distance, axis=1))
+    return np.column_stack([normals[i][:, j] for j, i in enumerate(which)])
+
+
+__all__ = [
+    "FORCE_ON",
+    "PUSHER_RADIUS",
+    "contact_normals",
+    "plan_offset",
+    "pose_columns",
+    "slider_rows",
+    "sphere_radius",
+]

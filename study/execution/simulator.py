@@ -45,7 +45,7 @@ import numpy as np
 from problems.fields import check_field_types
 from problems.geometry import closest_boundary_point, wrap_angle
 from problems.scenario import Scenario
-from study.execution.contact import contact_normals, plan_offset, sphere_radius
+from study.execution.contact import contact_normals, plan_offset, pose_columns, sphere_radius
 
 TIME_STEP = 5e-4  # s: at 1 ms the contact-rich pushes differ (docs/execution.md, "Time step")
 SLIDER_HEIGHT = 0.02  # m, the prism the polygon is extruded to
@@ -85,9 +85,9 @@ class Outcome:
     """What the simulator did with a plan."""
 
     success: bool
-    final_pose: list[float]  # x (m), y (m), theta (rad) of the slider
+    final_pose: list[float]  # x (m), y (m), theta (rad) of the (first) slider
     planned_pose: list[float]
-    error_pos: float  # m, final position against the plan's
+    error_pos: float  # m, final position against the plan's (several sliders: the largest)
     error_theta: float  # rad
     max_penetration: float  # m, deepest pusher-slider overlap
     max_tracking_error: float  # m, pusher against its commanded position
@@ -98,7 +98,8 @@ class Outcome:
     fallbacks: int = 0  # mpc steps whose QP failed and that applied the previous solution
     error: str = ""  # why the simulation stopped early (a diverged state), else empty
     settings: dict[str, Any] = field(default_factory=dict)
-    trajectory: np.ndarray | None = field(default=None, repr=False)  # rows t, x, y, theta, x_p, y_p
+    trajectory: np.ndarray | None = field(default=None, repr=False)  # rows t, x, y, theta (each slider), x_p, y_p
+    sliders: dict[str, dict[str, Any]] = field(default_factory=dict)  # several: each one's poses and errors
 
 
 def _prism(vertices: np.ndarray, height: float) -> np.ndarray:
@@ -197,49 +198,85 @@ NOMINAL = {
 
 @dataclass(frozen=True)
 class _Trial:
-    """One trial's world in a plant: the slider, the pusher's tip and joints, the table's geometry
-    and the name of the exported input that offsets the pusher's desired state."""
+    """One trial's world in a plant: the (first) slider, the pusher's tip and joints, the table's
+    geometry, the name of the exported input that offsets the pusher's desired state, and every
+    slider body (the scenario's order)."""
 
     slider: Any
     tip: Any
     joints: tuple[Any, Any]
     table: Any
     offset_port: str
+    bodies: tuple[Any, ...] = ()
 
 
-def _add_world(plant, scenario: Scenario, w: dict[str, Any], suffix: str) -> _Trial:
-    """Add one trial's slider, table and pusher (in the world ``w``, :meth:`Perturbation.draw`)
-    to ``plant``; ``suffix`` names the model instances of a trial among several ("": the only one,
-    in the default instance)."""
-    from pydrake.geometry import Box, Convex, Sphere
+def _add_slider(plant, body, w: dict[str, Any], instance, names: tuple[str, str], mu_t: float, mu_p: float):
+    """Add one slider (a :class:`problems.scenario.Slider`) in the world ``w`` to ``plant``: a free
+    body named ``names[0]`` in model instance ``instance`` (None: the default one), on its support
+    spheres (friction ``mu_t`` with the table), with its prism (``mu_p`` with the pusher);
+    ``names[1]`` prefixes its geometries' names. Returns the body."""
+    from pydrake.geometry import Convex, Sphere
     from pydrake.math import RigidTransform
     from pydrake.multibody.plant import CoulombFriction
-    from pydrake.multibody.tree import PdControllerGains, PrismaticJoint, SpatialInertia, UnitInertia
+    from pydrake.multibody.tree import SpatialInertia, UnitInertia
 
-    mu_t, mu_p = scenario.mu_table * w["mu_table_scale"], scenario.mu_pusher * w["mu_pusher_scale"]
-    m, izz = scenario.mass * w["mass_scale"], scenario.inertia * w["mass_scale"]  # same shape, denser
+    m, izz = body.mass * w["mass_scale"], body.inertia * w["mass_scale"]  # same shape, denser
     ixx = m * SLIDER_HEIGHT**2 / 12 + izz / 2  # a thin prism: only izz enters the planar motion
     com = np.r_[w["com_offset"], 0.0]
     # unit inertia about the body origin: about the centre of mass, shifted by the offset (parallel axes)
     unit = UnitInertia(ixx / m, ixx / m, izz / m).ShiftFromCenterOfMass(-com)
     inertia = SpatialInertia(m, com, unit)
-    if suffix:
-        slider = plant.AddRigidBody("slider", plant.AddModelInstance(f"trial{suffix}"), inertia)
-    else:
-        slider = plant.AddRigidBody("slider", inertia)
-    z0 = SLIDER_HEIGHT / 2 + SUPPORT_RADIUS
+    slider = (
+        plant.AddRigidBody(names[0], inertia) if instance is None else plant.AddRigidBody(names[0], instance, inertia)
+    )
     table = CoulombFriction(mu_t, mu_t)
-    for i, r in enumerate(np.asarray(scenario.support_points, float)):
+    for i, r in enumerate(np.asarray(body.support_points, float)):
         plant.RegisterCollisionGeometry(
-            slider, RigidTransform([r[0], r[1], -SLIDER_HEIGHT / 2]), Sphere(SUPPORT_RADIUS), f"support_{i}", table
+            slider,
+            RigidTransform([r[0], r[1], -SLIDER_HEIGHT / 2]),
+            Sphere(SUPPORT_RADIUS),
+            f"{names[1]}support_{i}",
+            table,
         )
     plant.RegisterCollisionGeometry(
         slider,
         RigidTransform(),
-        Convex(_prism(scenario.vertices, SLIDER_HEIGHT), "slider"),
-        "body",
+        Convex(_prism(body.vertices, SLIDER_HEIGHT), names[0]),
+        f"{names[1]}body",
         CoulombFriction(mu_p, mu_p),
     )
+    return slider
+
+
+def _add_world(plant, scenario: Scenario, w: dict[str, Any], suffix: str) -> _Trial:
+    """Add one trial's sliders, table and pusher (in the world ``w``, :meth:`Perturbation.draw`)
+    to ``plant``; ``suffix`` names the model instances of a trial among several ("": the only one,
+    in the default instance). One slider is the body ``slider``; several are named as in the
+    scenario, and each also carries a copy of its prism with the friction between sliders
+    (``mu_slider``, unscaled), the only geometry by which sliders touch (:func:`_filter_sliders`)."""
+    from pydrake.geometry import Box, Convex, Sphere
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.plant import CoulombFriction
+    from pydrake.multibody.tree import PdControllerGains, PrismaticJoint, SpatialInertia
+
+    mu_t, mu_p = scenario.mu_table * w["mu_table_scale"], scenario.mu_pusher * w["mu_pusher_scale"]
+    z0 = SLIDER_HEIGHT / 2 + SUPPORT_RADIUS
+    table = CoulombFriction(mu_t, mu_t)
+    instance = plant.AddModelInstance(f"trial{suffix}") if suffix else None
+    if scenario.sliders:
+        bodies = tuple(_add_slider(plant, b, w, instance, (b.name, f"{b.name}_"), mu_t, mu_p) for b in scenario.sliders)
+        mu_s = scenario.mu_slider
+        for b, body in zip(scenario.sliders, bodies, strict=True):
+            plant.RegisterCollisionGeometry(
+                body,
+                RigidTransform(),
+                Convex(_prism(b.vertices, SLIDER_HEIGHT), f"{b.name}_between"),
+                f"{b.name}_between",
+                CoulombFriction(mu_s, mu_s),
+            )
+    else:
+        bodies = (_add_slider(plant, scenario.bodies[0], w, instance, ("slider", ""), mu_t, mu_p),)
+    slider = bodies[0]
     # the table: a thick box whose top face is z = 0
     table_id = plant.RegisterCollisionGeometry(
         plant.world_body(), RigidTransform([0.0, 0.0, -0.5]), Box(20.0, 20.0, 1.0), f"table{suffix}", table
@@ -257,17 +294,21 @@ def _add_world(plant, scenario: Scenario, w: dict[str, Any], suffix: str) -> _Tr
     for j in (jx, jy):
         act = plant.AddJointActuator(f"{j.name()}_motor", j)
         act.set_controller_gains(PdControllerGains(p=PUSHER_GAINS[0], d=PUSHER_GAINS[1]))
-    return _Trial(slider, tip, (jx, jy), table_id, f"pusher_offset{suffix}")
+    return _Trial(slider, tip, (jx, jy), table_id, f"pusher_offset{suffix}", bodies)
 
 
 def _separate(plant, scene, trials: list[_Trial]) -> None:
-    """No contact between the geometries of different trials (each trial's slider, pusher and
+    """No contact between the geometries of different trials (each trial's sliders, pusher and
     table), which share one place in the plant."""
     from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
 
     sets = [
         GeometrySet(
-            [*plant.GetCollisionGeometriesForBody(t.slider), *plant.GetCollisionGeometriesForBody(t.tip), t.table]
+            [
+                *(g for b in t.bodies for g in plant.GetCollisionGeometriesForBody(b)),
+                *plant.GetCollisionGeometriesForBody(t.tip),
+                t.table,
+            ]
         )
         for t in trials
     ]
@@ -275,6 +316,33 @@ def _separate(plant, scene, trials: list[_Trial]) -> None:
     for i in range(len(sets)):
         for j in range(i + 1, len(sets)):
             manager.Apply(CollisionFilterDeclaration().ExcludeBetween(sets[i], sets[j]))
+
+
+def _filter_sliders(plant, scene, trial: _Trial) -> None:
+    """Several sliders touch one another by their ``*_between`` prisms only (friction ``mu_slider``),
+    and the pusher never touches those: its sphere meets each slider's ``*_body`` prism (friction
+    ``mu_pusher``), the supports meet the table."""
+    from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
+
+    inspector = scene.model_inspector()
+
+    def split(body):  # (the between prism, the body's other geometries)
+        ids = plant.GetCollisionGeometriesForBody(body)
+        between = [g for g in ids if inspector.GetName(g).endswith("_between")]
+        return between, [g for g in ids if g not in between]
+
+    parts = [split(b) for b in trial.bodies]
+    manager = scene.collision_filter_manager()
+    tip = GeometrySet(plant.GetCollisionGeometriesForBody(trial.tip))
+    manager.Apply(CollisionFilterDeclaration().ExcludeBetween(tip, GeometrySet([g for b, _ in parts for g in b])))
+    for a in range(len(parts)):
+        for b in range(a + 1, len(parts)):
+            all_b = GeometrySet([*parts[b][0], *parts[b][1]])
+            manager.Apply(
+                CollisionFilterDeclaration()
+                .ExcludeBetween(GeometrySet(parts[a][1]), all_b)
+                .ExcludeBetween(GeometrySet(parts[a][0]), GeometrySet(parts[b][1]))
+            )
 
 
 def build_worlds(
@@ -312,6 +380,9 @@ def build_worlds(
     plant.Finalize()
     if several:
         _separate(plant, scene, trials_)
+    if scenario.sliders:
+        for t in trials_:
+            _filter_sliders(plant, scene, t)
     if commanded is None:
         builder.ExportInput(
             plant.get_desired_state_input_port(plant.GetModelInstanceByName("pusher")), "pusher_desired_state"
@@ -381,7 +452,13 @@ def _measure(plant, pctx, slider, joints) -> np.ndarray:
 
 def make_controller(scenario: Scenario, rows: dict[str, np.ndarray], execution: Execution):
     """The feedback controller of ``execution`` about the plan ``rows`` (None for open loop).
-    It knows the scenario's nominal model only, never a trial's perturbed world."""
+    It knows the scenario's nominal model only, never a trial's perturbed world. Feedback is for
+    plans of one slider."""
+    if execution.controller != "open-loop" and scenario.sliders:
+        raise ValueError(
+            f"execution.controller: {execution.controller!r} linearises one slider's model; a plan of "
+            f"{len(scenario.sliders)} sliders runs open-loop"
+        )
     if execution.controller == "tvlqr":
         from study.execution.control import TVLQR
 
@@ -412,9 +489,10 @@ def setup_worlds(
     pctx = plant.GetMyMutableContextFromRoot(ctx)
     p0 = path.value(0.0).ravel()
     for trial, w in zip(trials_, ws, strict=True):
-        start = np.asarray(scenario.start, float) + np.asarray(w["pose_offset"], float)
-        pose = RigidTransform(RollPitchYaw(0, 0, start[2]), [start[0], start[1], z0])
-        plant.SetFreeBodyPose(pctx, trial.slider, pose)
+        for b, body in zip(scenario.bodies, trial.bodies, strict=True):  # the world's offset moves every slider
+            start = np.asarray(b.start, float) + np.asarray(w["pose_offset"], float)
+            pose = RigidTransform(RollPitchYaw(0, 0, start[2]), [start[0], start[1], z0])
+            plant.SetFreeBodyPose(pctx, body, pose)
         trial.joints[0].set_translation(pctx, p0[0])
         trial.joints[1].set_translation(pctx, p0[1])
     return sim, diagram, plant, pctx, trials_, path, ws
@@ -506,7 +584,7 @@ def simulate_worlds(
     K = len(trials_)
     logs: list[list] = [[] for _ in range(K)]
     tracking, penetration = np.zeros(K), np.zeros(K)
-    pairs = {frozenset((t.slider.index(), t.tip.index())): k for k, t in enumerate(trials_)}
+    pairs = {frozenset((b.index(), t.tip.index())): k for k, t in enumerate(trials_) for b in t.bodies}
     end = path.end_time()
     if feedback:
         offsets = [diagram.GetInputPort(t.offset_port) for t in trials_]
@@ -522,22 +600,22 @@ def simulate_worlds(
                     t_control = max(n_control * period, ctx.get_time())
                     sim.AdvanceTo(t_control)
                     for trial, c, port in zip(trials_, controllers, offsets, strict=True):
-                        c.step(
-                            t_control, c.contact_point(_measure(plant, pctx, trial.slider, trial.joints), offset)
-                        )
+                        c.step(t_control, c.contact_point(_measure(plant, pctx, trial.slider, trial.joints), offset))
                         port.FixValue(ctx, c.offset())
                     n_control += 1
             sim.AdvanceTo(max(float(t), ctx.get_time()))
             command = path.value(float(t)).ravel()
             for k, (trial, c) in enumerate(zip(trials_, controllers, strict=True)):
-                pose = plant.EvalBodyPoseInWorld(pctx, trial.slider)
-                theta = RollPitchYaw(pose.rotation()).yaw_angle()
+                poses = []
+                for body in trial.bodies:
+                    pose = plant.EvalBodyPoseInWorld(pctx, body)
+                    poses += [*pose.translation()[:2], RollPitchYaw(pose.rotation()).yaw_angle()]
                 jx, jy = trial.joints
                 q = np.array([jx.get_translation(pctx), jy.get_translation(pctx)])
                 tracking[k] = max(
                     tracking[k], float(np.linalg.norm(q - (command + (c.offset()[:2] if feedback else 0.0))))
                 )
-                logs[k].append([t, *pose.translation()[:2], theta, *q])
+                logs[k].append([t, *poses, *q])
             contacts = plant.get_contact_results_output_port().Eval(pctx)
             for i in range(contacts.num_point_pair_contacts()):
                 info = contacts.point_pair_contact_info(i)
@@ -574,17 +652,37 @@ def simulate_worlds(
 def _outcome(
     scenario, rows, ex: Execution, w, readback, log, tracking, penetration, controller, diverged, wall
 ) -> Outcome:
-    """One trial's :class:`Outcome` from its log (rows t, x, y, theta, x_p, y_p)."""
-    start = np.asarray(scenario.start, float) + np.asarray(w["pose_offset"], float)
-    final = np.array(log[-1][1:4]) if log else np.asarray(start, float)
-    planned = np.array([rows["x_s"][-1], rows["y_s"][-1], rows["theta_s"][-1]])
-    err_pos = float(np.linalg.norm(final[:2] - planned[:2]))
-    err_th = float(abs(wrap_angle(final[2] - planned[2])))
+    """One trial's :class:`Outcome` from its log (rows t, then x, y, theta of each slider, then
+    x_p, y_p). With several sliders the errors are the largest over them, and ``sliders`` gives
+    each one's final and planned pose and errors."""
+    per = []
+    for i, (b, cols) in enumerate(zip(scenario.bodies, pose_columns(scenario), strict=True)):
+        start = np.asarray(b.start, float) + np.asarray(w["pose_offset"], float)
+        final = np.array(log[-1][1 + 3 * i : 4 + 3 * i]) if log else start
+        planned = np.array([rows[c][-1] for c in cols])
+        per.append(
+            (
+                b.name,
+                final,
+                planned,
+                float(np.linalg.norm(final[:2] - planned[:2])),
+                float(abs(wrap_angle(final[2] - planned[2]))),
+            )
+        )
+    err_pos, err_th = max(p[3] for p in per), max(p[4] for p in per)
     ok = not diverged and err_pos <= ex.tol_pos and err_th <= ex.tol_theta and penetration <= PENETRATION_TOL
+    sliders = (
+        {
+            name: {"final_pose": f.tolist(), "planned_pose": p.tolist(), "error_pos": e, "error_theta": et}
+            for name, f, p, e, et in per
+        }
+        if scenario.sliders
+        else {}
+    )
     return Outcome(
         success=bool(ok),
-        final_pose=final.tolist(),
-        planned_pose=planned.tolist(),
+        final_pose=per[0][1].tolist(),
+        planned_pose=per[0][2].tolist(),
         error_pos=err_pos,
         error_theta=err_th,
         max_penetration=float(penetration),
@@ -606,7 +704,8 @@ def _outcome(
             "penetration_tol_m": PENETRATION_TOL,
             "settle_s": SETTLE,
         },
-        trajectory=np.array(log) if log else np.zeros((0, 6)),
+        trajectory=np.array(log) if log else np.zeros((0, 3 + 3 * len(per))),
+        sliders=sliders,
     )
 
 

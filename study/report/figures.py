@@ -292,18 +292,28 @@ def drift(df: pd.DataFrame, title: str) -> bytes | None:
 
 def execution(frame: pd.DataFrame, outcomes: list, controller: str) -> bytes:
     """The planned slider path and angle (``trajectory.csv`` rows) against each executed
-    trial's (:class:`study.execution.simulator.Outcome`), overlaid; green trials succeeded."""
+    trial's (:class:`study.execution.simulator.Outcome`), overlaid; green trials succeeded.
+    With several sliders, every slider's (the outcomes name them)."""
     fig, (ax_xy, ax_th) = plt.subplots(1, 2, figsize=(10, 4.2))
-    ax_xy.plot(1e3 * frame["x_s"], 1e3 * frame["y_s"], "k-", lw=2, label="plan")
-    ax_th.plot(frame["t"], np.degrees(frame["theta_s"]), "k-", lw=2, label="plan")
+    names = list(outcomes[0].sliders) if outcomes and outcomes[0].sliders else []
+    cols = [(f"x_{n}", f"y_{n}", f"theta_{n}") for n in names] or [("x_s", "y_s", "theta_s")]
+    for i, (cx, cy, ct) in enumerate(cols):
+        label = None if i else "plan"
+        ax_xy.plot(1e3 * frame[cx], 1e3 * frame[cy], "k-", lw=2, label=label)
+        ax_th.plot(frame["t"], np.degrees(frame[ct]), "k-", lw=2, label=label)
+        if names:
+            ax_xy.annotate(names[i], (1e3 * frame[cx].iloc[0], 1e3 * frame[cy].iloc[0]), fontsize=8)
     for i, o in enumerate(outcomes):
         tr = o.trajectory
         colour = "tab:green" if o.success else "tab:red"
-        label = None if i else f"executed ({controller}; green: success)"
-        ax_xy.plot(1e3 * tr[:, 1], 1e3 * tr[:, 2], "-", color=colour, lw=0.8, alpha=0.7, label=label)
-        ax_th.plot(tr[:, 0], np.degrees(tr[:, 3]), "-", color=colour, lw=0.8, alpha=0.7, label=label)
-    ax_xy.set(xlabel="x (mm)", ylabel="y (mm)", title="slider centre", aspect="equal")
-    ax_th.set(xlabel="t (s)", ylabel="theta (deg)", title="slider angle")
+        for s in range(len(cols)):
+            label = None if i or s else f"executed ({controller}; green: success)"
+            x, y, th = tr[:, 1 + 3 * s], tr[:, 2 + 3 * s], tr[:, 3 + 3 * s]
+            ax_xy.plot(1e3 * x, 1e3 * y, "-", color=colour, lw=0.8, alpha=0.7, label=label)
+            ax_th.plot(tr[:, 0], np.degrees(th), "-", color=colour, lw=0.8, alpha=0.7, label=label)
+    what = "slider centres" if names else "slider centre"
+    ax_xy.set(xlabel="x (mm)", ylabel="y (mm)", title=what, aspect="equal")
+    ax_th.set(xlabel="t (s)", ylabel="theta (deg)", title="slider angles" if names else "slider angle")
     ax_xy.legend(fontsize=8)
     return _png(fig)
 

@@ -35,12 +35,15 @@ def test_a_plan_that_did_not_validate_still_writes_every_sliders_columns(tmp_pat
     assert json.loads((out / "result.json").read_text())["scenario"]["sliders"][1]["name"] == "b"
 
 
-def test_execute_refuses_a_several_slider_plan_naming_why(tmp_path, capsys):
+def test_execute_refuses_feedback_for_a_several_slider_plan_naming_why(tmp_path, capsys):
     out = tmp_path / "o"
     main(["solve", "convoy", "--transcription", "euler", "--time-limit", "0.001", "--no-figure", "--out", str(out)])
     capsys.readouterr()
-    assert main(["execute", str(out)]) == 2
-    assert "moves 2 sliders" in capsys.readouterr().err
+    for controller in ("tvlqr", "mpc"):
+        assert main(["execute", str(out), "--controller", controller]) == 2
+        err = capsys.readouterr().err
+        assert "moves 2 sliders" in err and "--controller open-loop" in err
+    assert not (out / "execution.json").exists()
 
 
 @pytest.mark.slow
