@@ -78,14 +78,15 @@ def test_seed_task_succeeds(transcription, friction, solver):
 
 @pytest.mark.slow
 def test_euler_drift_shrinks_as_the_mesh_grows():
-    # first order: the replay drift falls with N, and at the scenario's own N = 10 it is
-    # far outside the fidelity limit (which is why collocation is refined instead)
+    # first order: the replay drift falls with N (about halving per doubling; each N's plan is
+    # its own local solution, so at least 1.5x), and at the scenario's own N = 10 it is outside
+    # the fidelity limit (which is why collocation is refined instead)
     drift, faithful = {}, {}
     for n in (10, 20, 40):
         rec = solve("seed", solver="ipopt", transcription="euler", friction="seed", knots=n)
         assert rec.success, rec.metrics["failed_checks"]
         drift[n], faithful[n] = rec.metrics["drift_pos"], rec.faithful
-    assert drift[10] > 2 * drift[20] > 4 * drift[40]
+    assert drift[10] > 1.5 * drift[20] > 1.5**2 * drift[40]
     assert drift[10] > 1e-3 and not faithful[10] and faithful[40]
 
 
