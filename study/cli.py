@@ -7,7 +7,7 @@
     pushstudy study CONFIG.toml [--out DIR] [--workers N] [--dask ADDRESS|local] [--shard K/M]
                                 [--rerun-failed] [--rerun-timeouts] [--quiet] [--no-report]
     pushstudy report RESULTS_DIR        tables, figures and REPORT.md from a study's records
-    pushstudy execute PLAN_DIR [--controller open-loop|tvlqr|mpc|cimpc] [--horizon K] [--perturb KEY=VALUE ...]
+    pushstudy execute PLAN_DIR [--controller open-loop|tvlqr|mpc] [--horizon K] [--perturb KEY=VALUE ...]
                                [--trials K] [--seed S] [--out DIR] [--tol-pos M] [--tol-theta RAD]
                                         run a solve's plan in Drake's simulator
 
@@ -82,16 +82,10 @@ def _parser() -> argparse.ArgumentParser:
     ex.add_argument(
         "--controller",
         default="open-loop",
-        help="open-loop (replay the planned pusher motion), tvlqr (time-varying LQR about the plan), mpc "
-        "(a QP on the plan's linearisation re-solved every control period, 2 ms) or cimpc (the contact-implicit "
-        "MPCC re-solved every 50 ms over a receding horizon: it chooses the contact itself)",
+        help="open-loop (replay the planned pusher motion), tvlqr (time-varying LQR about the plan) or mpc "
+        "(a QP on the plan's linearisation re-solved every control period, 2 ms)",
     )
-    ex.add_argument(
-        "--horizon",
-        type=int,
-        default=10,
-        help="mpc: the QP's horizon in knots of 2 ms; cimpc: the MPCC's in knots of 50 ms (default 10)",
-    )
+    ex.add_argument("--horizon", type=int, default=10, help="mpc: the QP's horizon in knots of 2 ms (default 10)")
     ex.add_argument(
         "--perturb",
         action="append",
@@ -179,7 +173,7 @@ def _read_plan(args: argparse.Namespace):
     rows = extra | rows
     feedback = ("vx_s", "vy_s", "omega_s", "ux", "uy", "fn_0", "ft_0")
     missing = [c for c in feedback if c not in rows]
-    if args.controller in ("tvlqr", "mpc", "cimpc") and missing:
+    if args.controller in ("tvlqr", "mpc") and missing:
         raise UsageError(
             f"PLAN_DIR: {plan}/trajectory.csv has no {', '.join(missing)} column(s), which --controller "
             f"{args.controller} linearises about; give a folder written by `pushstudy solve`"

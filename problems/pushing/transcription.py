@@ -208,7 +208,6 @@ def build(
     euler_contact: EulerContact = "end",
     substitute_next_state: bool = False,
     layout: Layout = "blocks",
-    tracking: bool = False,
 ) -> MPCC:
     """Build the pushing MPCC of a scenario. ``guess`` overrides blocks of the start point;
     ``speed_smoothing`` is delta (m/s) of the seed friction's ``|v|_delta`` and ``smoothing``
@@ -223,14 +222,7 @@ def build(
     variables and rows: ``"blocks"`` (default) block after block (all X, then all U, ...);
     ``"stages"`` (Euler with ``substitute_next_state``) stage after stage, x_n then step n's
     other variables, rows ``dynamics_n`` then step n's other rows (:mod:`problems.stages`,
-    FATROP's form). ``tracking`` (Euler, one slider): the MPCC of a receding horizon that
-    tracks a reference instead of reaching the goal (:meth:`_Transcription.tracking_objective`):
-    no goal box and no rest at the end, the start left to the caller's bounds, and the
-    reference poses and controls as the MPCC's parameters."""
-    if tracking and (transcription != "euler" or scenario.sliders or layout != "blocks"):
-        raise ValueError("tracking: for one slider's Euler transcription in the blocks layout only")
-    if tracking:
-        scenario = scenario.with_(rest_at_goal=False)
+    FATROP's form)."""
     smoothing = DEFAULT_SMOOTHING.get(transcription, "sqrt") if smoothing is None else smoothing
     _check_options(transcription, friction, speed_smoothing, smoothing, euler_contact, substitute_next_state, layout)
     if mesh is not None:
@@ -238,13 +230,12 @@ def build(
     if knots is not None:
         scenario = scenario.with_(knots=int(knots))
     t = _Transcription(scenario, transcription, friction, speed_smoothing, smoothing, mesh, euler_contact)
-    t.tracking = tracking
     t.variables()
     if transcription == "collocation":
         t.collocation_dynamics()
     else:
         t.euler_dynamics(substitute_next_state)
-    mpcc = t.mpcc(t.tracking_objective() if tracking else t.objective(), substitute_next_state)
+    mpcc = t.mpcc(t.objective(), substitute_next_state)
     mpcc.x0 = initial_guess(mpcc, t.model, overrides=guess)
     return mpcc if layout == "blocks" else _stage_ordered(mpcc)
 
@@ -298,7 +289,6 @@ class _Transcription:
 
     def __init__(self, scenario, transcription, friction, speed_smoothing, smoothing, mesh, euler_contact) -> None:
         self.scenario, self.transcription, self.friction = scenario, transcription, friction
-        self.tracking = False  # build(tracking=True): a receding horizon's reference-tracking MPCC
         self.speed_smoothing, self.smoothing, self.euler_contact = speed_smoothing, smoothing, euler_contact
         self.colloc = colloc = transcription == "collocation"
         self.model = PushingModel(scenario)
@@ -351,8 +341,6 @@ class _Transcription:
         self.goals = [np.asarray(b.goal) for b in bodies]
         self.goal = self.goals[0]
         for s, b in zip(model.sliders, bodies, strict=True):
-            if self.tracking:  # a receding horizon ends where its cost takes it
-                break
             tol = np.asarray(b.goal_tolerance)
             V.bound("X", (N, s.q), np.asarray(b.goal) - tol, np.asarray(b.goal) + tol)
             if sc.rest_at_goal:
@@ -586,33 +574,6 @@ class _Transcription:
             for n in range(N)
         ) + pose_cost(xs[N])
 
-    def tracking_objective(self) -> ca.SX:
-        """sum_{n<N} h (|q_n - r_n|^2_W + |u_n - w_n|^2_R) + |q_N - r_N|^2_W + c |v_0 - v_hat|^2,
-        q_n = (slider pose, pusher position), W = diag(Q, k, k), with the reference configurations
-        r_n (N + 1 x 5) and controls w_n (N x 2), the pusher's weight k (1/m^2), the measured start
-        velocities v_hat (slider's 3, pusher's 2) and their weight c (s^2/m^2) the MPCC's
-        parameters ``p = [r_0 .. r_N, w_0 .. w_{N-1}, k, v_hat, c]`` (default: the goal and the
-        pusher's start, no control, 0, rest, 0). A reference the dynamics can follow is its own
-        solution. The start's velocities are a soft row: with Euler the positions of knot 1 follow
-        from knot 0's state alone, and a measured pusher velocity into the slider would make every
-        horizon infeasible."""
-        sc, N, h, xs, U = self.scenario, self.N, self.h, self.xs, self.U
-        R = np.diag(sc.R)
-        nq, nx = self.model.nq, self.model.nx
-        self.REF = ca.SX.sym("r", N + 1, nq)
-        self.UREF = ca.SX.sym("w", N, 2)
-        self.KPUSH = ca.SX.sym("k")
-        self.VHAT = ca.SX.sym("v_hat", nx - nq)
-        self.VWEIGHT = ca.SX.sym("c")
-        W = ca.diag(ca.vertcat(*sc.Q, self.KPUSH, self.KPUSH))
-
-        def cfg(n: int) -> ca.SX:
-            e = xs[n][:nq] - self.REF[n, :].T
-            return ca.bilin(W, e)
-
-        f = sum(h * (cfg(n) + ca.bilin(R, U[n, :].T - self.UREF[n, :].T)) for n in range(N))
-        return f + cfg(N) + self.VWEIGHT * ca.sumsqr(xs[0][nq:] - self.VHAT)
-
     # ------------------------------------------------------------------ the MPCC
     def mpcc(self, f: ca.SX, substitute_next_state: bool) -> MPCC:
         """The MPCC of the rows and pairs collected, with its meta data."""
@@ -626,14 +587,6 @@ class _Transcription:
             lbx=V.lbx,
             ubx=V.ubx,
             x0=V.x0,
-            p=ca.vertcat(ca.vec(self.REF.T), ca.vec(self.UREF.T), self.KPUSH, self.VHAT, self.VWEIGHT)
-            if self.tracking
-            else None,
-            p_value=np.r_[
-                np.tile(np.r_[self.goal, sc.pusher_start], self.N + 1), np.zeros(2 * self.N + 1 + self.VHAT.numel() + 1)
-            ]
-            if self.tracking
-            else None,
             G=ca.vertcat(*C.G),
             H=ca.vertcat(*C.H),
             pair_labels=C.labels,

@@ -55,7 +55,7 @@ PUSHER_GAINS = (1e5, 6e2)  # N/m, N s/m: the pusher's PD tracking of the command
 PENETRATION_TOL = 1e-3  # m
 SETTLE = 0.2  # s of simulation after the plan's horizon, pusher held at its last position
 LOG_STEP = 0.005  # s between logged states (contact depth and tracking are sampled there)
-CONTROLLERS = ("open-loop", "tvlqr", "mpc", "cimpc")
+CONTROLLERS = ("open-loop", "tvlqr", "mpc")
 BATCH = 20  # trials simulated in one plant (docs/execution.md, "Trials in one plant")
 
 
@@ -467,10 +467,6 @@ def make_controller(scenario: Scenario, rows: dict[str, np.ndarray], execution: 
         from study.execution.mpc import MPC, MPCSettings
 
         return MPC(scenario, rows, MPCSettings(horizon=execution.horizon))
-    if execution.controller == "cimpc":
-        from study.execution.cimpc import CIMPC, CIMPCSettings
-
-        return CIMPC(scenario, rows, CIMPCSettings(horizon=execution.horizon))
     return None
 
 
