@@ -226,8 +226,8 @@ class NLP:
     @property
     def functions(self) -> NLPFunctions:
         """Compiled functions, built on first use and cached."""
-        if self._functions is None:
-            self._functions = NLPFunctions(self)
+        if self._functions is None:  # shared by the copies that share ``cache``
+            self._functions = self.cache.get("functions") or self.cache.setdefault("functions", NLPFunctions(self))
         return self._functions
 
     def with_bounds(self, **bounds: ArrayLike) -> NLP:

@@ -113,6 +113,9 @@ final pose inside the goal tolerance box; with ``rest_at_goal`` the slider's fin
 
 from __future__ import annotations
 
+import copy
+from collections import OrderedDict
+
 from typing import Literal
 
 import casadi as ca
@@ -224,6 +227,12 @@ def build(
     other variables, rows ``dynamics_n`` then step n's other rows (:mod:`problems.stages`,
     FATROP's form)."""
     smoothing = DEFAULT_SMOOTHING.get(transcription, "sqrt") if smoothing is None else smoothing
+    mesh_key = None if mesh is None else tuple(np.asarray(mesh, float).ravel().tolist())
+    key = (scenario, transcription, friction, knots, speed_smoothing, smoothing, mesh_key, euler_contact)
+    key += (substitute_next_state, layout)
+    if guess is None and key in _BUILT:
+        _BUILT.move_to_end(key)
+        return copy.copy(_BUILT[key])
     _check_options(transcription, friction, speed_smoothing, smoothing, euler_contact, substitute_next_state, layout)
     if mesh is not None:
         knots = len(_checked_mesh(mesh, scenario, transcription))
@@ -237,7 +246,25 @@ def build(
         t.euler_dynamics(substitute_next_state)
     mpcc = t.mpcc(t.objective(), substitute_next_state)
     mpcc.x0 = initial_guess(mpcc, t.model, overrides=guess)
-    return mpcc if layout == "blocks" else _stage_ordered(mpcc)
+    mpcc = mpcc if layout == "blocks" else _stage_ordered(mpcc)
+    if guess is None:
+        _BUILT[key] = mpcc
+        while len(_BUILT) > BUILT_CACHE:
+            _BUILT.popitem(last=False)
+        return copy.copy(mpcc)
+    return mpcc
+
+
+# The last BUILT_CACHE MPCCs built without a guess, by build()'s arguments: a later build with the
+# same arguments is a shallow copy of one, sharing its symbols, compiled functions and backend
+# caches (the relaxed NLPs, Ipopt's solvers), as MPCC.with_bounds copies do.
+BUILT_CACHE = 8
+_BUILT: OrderedDict = OrderedDict()
+
+
+def clear_built() -> None:
+    """Forget the kept builds (the next build of any arguments builds anew)."""
+    _BUILT.clear()
 
 
 def _check_options(transcription, friction, speed_smoothing, smoothing, euler_contact, substitute_next_state, layout):

@@ -42,3 +42,15 @@ def test_the_one_slider_nlp_is_the_recorded_one(case):
     }
     for key, value in got.items():
         np.testing.assert_allclose(value, rec[f"{case}_{key}"], rtol=1e-12, atol=1e-12, err_msg=key)
+
+
+def test_a_build_with_the_same_arguments_shares_the_first_ones_symbols_and_caches():
+    sc = load_scenario("seed")
+    first = build_pushing(sc, transcription="euler", friction="seed")
+    first.x0 = np.zeros(first.nx)  # a caller's change to its copy stays there
+    second = build_pushing(sc, transcription="euler", friction="seed")
+    assert second is not first and second.x is first.x and second.cache is first.cache
+    assert np.any(second.x0 != 0.0)
+    assert build_pushing(sc.with_(knots=12), transcription="euler").x is not first.x  # other arguments: built
+    guessed = build_pushing(sc, transcription="euler", friction="seed", guess={"U": np.zeros((10, 2))})
+    assert guessed.x is not first.x and guessed.cache is not first.cache  # a guess is never cached
