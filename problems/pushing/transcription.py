@@ -115,7 +115,6 @@ from __future__ import annotations
 
 import copy
 from collections import OrderedDict
-
 from typing import Literal
 
 import casadi as ca
