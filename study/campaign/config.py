@@ -186,18 +186,20 @@ def parse_config(raw: dict[str, Any], source: str = "") -> StudyConfig:
             execution = ExecutionGrid(**table)
         except ValueError as exc:
             raise StudyConfigError(str(exc)) from None
-        names = {load_scenario_name(s) for g in grids for s in g["scenarios"]}
+        from problems import load_scenario
+
+        loaded = {sc.name: sc for sc in (load_scenario(s) for g in grids for s in g["scenarios"])}
+        feedback = [c for c in execution.controllers if c != "open-loop"]
         for i, sc in enumerate(execution.scenarios):
-            if sc not in names:
-                raise _err(f"execution.scenarios[{i}]", f"{sc!r} is not a scenario of any grid ({sorted(names)})")
+            if sc not in loaded:
+                raise _err(f"execution.scenarios[{i}]", f"{sc!r} is not a scenario of any grid ({sorted(loaded)})")
+            if loaded[sc].sliders and feedback:
+                raise _err(
+                    f"execution.scenarios[{i}]",
+                    f"{sc!r} moves {len(loaded[sc].sliders)} sliders, which run open-loop only; remove it, or "
+                    f"remove the controllers {feedback} from execution.controllers",
+                )
     return StudyConfig(name, description, reps, limit, grids, source, execution)
-
-
-def load_scenario_name(s: str) -> str:
-    """The display name of a grid's scenario entry (a shipped name or a TOML path)."""
-    from problems import load_scenario
-
-    return load_scenario(s).name
 
 
 def _check_grid(g: dict[str, Any], where: str) -> None:

@@ -57,12 +57,29 @@ def tiny(**grid) -> dict:
         ({**tiny(), "execution": {"sizes": [0, 6], "friction": 0.2}}, "execution.sizes"),
         ({**tiny(), "execution": {"wind": 1}}, "execution.wind"),
         ({**tiny(), "execution": [1]}, "execution"),
+        (
+            {
+                **tiny(scenarios=["convoy"]),
+                "execution": {"scenarios": ["convoy"], "controllers": ["open-loop", "tvlqr"]},
+            },
+            "execution.scenarios[0]",
+        ),
     ],
 )
 def test_bad_configs_name_the_key(raw, where):
     with pytest.raises(StudyConfigError) as err:
         parse_config(raw)
     assert str(err.value).startswith(where), str(err.value)
+
+
+def test_an_execution_axis_of_several_sliders_runs_open_loop():
+    raw = {**tiny(scenarios=["convoy"]), "execution": {"scenarios": ["convoy"], "controllers": ["open-loop"]}}
+    assert parse_config(raw).execution.scenarios == ("convoy",) or list(parse_config(raw).execution.scenarios) == [
+        "convoy"
+    ]
+    with pytest.raises(StudyConfigError) as err:
+        parse_config({**raw, "execution": {"scenarios": ["convoy"], "controllers": ["mpc"]}})
+    assert "open-loop only" in str(err.value) and "['mpc']" in str(err.value)
 
 
 def test_shipped_configs_load_and_expand():
