@@ -9,6 +9,9 @@ inertia and friction coefficients, and the pusher's commanded motion:
   table's Coulomb friction (static = dynamic = ``mu_table``). The normal loads of more than
   three supports are statically indeterminate; the simulator's point-contact compliance
   decides them, not the scenario's ``support_loads``.
+* **Several sliders**: each a free body as above, touching the others only through a second copy
+  of its prism with the friction between sliders ``mu_slider``, which the pusher does not touch
+  (docs/execution.md, "Several sliders"); such plans run open loop.
 * **Pusher**: a sphere of the plan's pusher radius (``PUSHER_RADIUS`` for the paper's point
   pusher; :func:`study.execution.contact.sphere_radius`) at the prism's mid-height on two
   prismatic joints (x, y) in the table plane, each actuated by a stiff PD controller
