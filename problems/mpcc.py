@@ -227,7 +227,9 @@ class NLP:
     def functions(self) -> NLPFunctions:
         """Compiled functions, built on first use and cached."""
         if self._functions is None:  # shared by the copies that share ``cache``
-            self._functions = self.cache.get("functions") or self.cache.setdefault("functions", NLPFunctions(self))
+            if "functions" not in self.cache:
+                self.cache["functions"] = NLPFunctions(self)
+            self._functions = self.cache["functions"]
         return self._functions
 
     def with_bounds(self, **bounds: ArrayLike) -> NLP:

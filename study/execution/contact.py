@@ -105,10 +105,12 @@ def _several_normals(scenario: Scenario, rows: dict[str, np.ndarray]) -> np.ndar
     bodies = scenario.bodies
     views = [slider_rows(scenario, rows, i) for i in range(len(bodies))]
     normals = [_normals(np.asarray(b.vertices, float), v) for b, v in zip(bodies, views, strict=True)]
-    force = np.column_stack(
+    n_rows = len(rows["t"])
+    force = np.column_stack(  # rows x sliders: the planned normal force on each slider's sides
         [
-            sum((np.nan_to_num(np.asarray(v.get(f"fn_{k}", 0.0), float)) for k in range(len(b.vertices))), 0.0)
-            * np.ones(len(rows["t"]))
+            np.nan_to_num(np.column_stack([v.get(f"fn_{k}", np.zeros(n_rows)) for k in range(len(b.vertices))]))
+            .astype(float)
+            .sum(axis=1)
             for b, v in zip(bodies, views, strict=True)
         ]
     )
@@ -119,7 +121,7 @@ def _several_normals(scenario: Scenario, rows: dict[str, np.ndarray]) -> np.ndar
                     np.asarray(b.vertices, float),
                     geo.rot(v["theta_s"][j]).T @ np.array([v["x_p"][j] - v["x_s"][j], v["y_p"][j] - v["y_s"][j]]),
                 )[1]
-                for j in range(len(rows["t"]))
+                for j in range(n_rows)
             ]
             for b, v in zip(bodies, views, strict=True)
         ]

@@ -202,8 +202,8 @@ NOMINAL = {
 @dataclass(frozen=True)
 class _Trial:
     """One trial's world in a plant: the (first) slider, the pusher's tip and joints, the table's
-    geometry, the name of the exported input that offsets the pusher's desired state, and every
-    slider body (the scenario's order)."""
+    geometry, the name of the exported input that offsets the pusher's desired state, every
+    slider body (the scenario's order) and, with several, their prisms for touching each other."""
 
     slider: Any
     tip: Any
@@ -211,6 +211,7 @@ class _Trial:
     table: Any
     offset_port: str
     bodies: tuple[Any, ...] = ()
+    between: tuple[Any, ...] = ()  # several sliders: each one's prism for the contacts between them (geometry ids)
 
 
 def _add_slider(plant, body, w: dict[str, Any], instance, names: tuple[str, str], mu_t: float, mu_p: float):
@@ -266,17 +267,20 @@ def _add_world(plant, scenario: Scenario, w: dict[str, Any], suffix: str) -> _Tr
     z0 = SLIDER_HEIGHT / 2 + SUPPORT_RADIUS
     table = CoulombFriction(mu_t, mu_t)
     instance = plant.AddModelInstance(f"trial{suffix}") if suffix else None
+    between = ()
     if scenario.sliders:
         bodies = tuple(_add_slider(plant, b, w, instance, (b.name, f"{b.name}_"), mu_t, mu_p) for b in scenario.sliders)
-        mu_s = scenario.mu_slider
-        for b, body in zip(scenario.sliders, bodies, strict=True):
+        mu_s = CoulombFriction(scenario.mu_slider, scenario.mu_slider)
+        between = tuple(
             plant.RegisterCollisionGeometry(
                 body,
                 RigidTransform(),
                 Convex(_prism(b.vertices, SLIDER_HEIGHT), f"{b.name}_between"),
                 f"{b.name}_between",
-                CoulombFriction(mu_s, mu_s),
+                mu_s,
             )
+            for b, body in zip(scenario.sliders, bodies, strict=True)
+        )
     else:
         bodies = (_add_slider(plant, scenario.bodies[0], w, instance, ("slider", ""), mu_t, mu_p),)
     slider = bodies[0]
@@ -297,7 +301,7 @@ def _add_world(plant, scenario: Scenario, w: dict[str, Any], suffix: str) -> _Tr
     for j in (jx, jy):
         act = plant.AddJointActuator(f"{j.name()}_motor", j)
         act.set_controller_gains(PdControllerGains(p=PUSHER_GAINS[0], d=PUSHER_GAINS[1]))
-    return _Trial(slider, tip, (jx, jy), table_id, f"pusher_offset{suffix}", bodies)
+    return _Trial(slider, tip, (jx, jy), table_id, f"pusher_offset{suffix}", bodies, between)
 
 
 def _separate(plant, scene, trials: list[_Trial]) -> None:
@@ -327,24 +331,19 @@ def _filter_sliders(plant, scene, trial: _Trial) -> None:
     ``mu_pusher``), the supports meet the table."""
     from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
 
-    inspector = scene.model_inspector()
-
-    def split(body):  # (the between prism, the body's other geometries)
-        ids = plant.GetCollisionGeometriesForBody(body)
-        between = [g for g in ids if inspector.GetName(g).endswith("_between")]
-        return between, [g for g in ids if g not in between]
-
-    parts = [split(b) for b in trial.bodies]
+    others = [
+        [g for g in plant.GetCollisionGeometriesForBody(b) if g != own]
+        for b, own in zip(trial.bodies, trial.between, strict=True)
+    ]  # each slider's supports and its prism for the pusher
     manager = scene.collision_filter_manager()
     tip = GeometrySet(plant.GetCollisionGeometriesForBody(trial.tip))
-    manager.Apply(CollisionFilterDeclaration().ExcludeBetween(tip, GeometrySet([g for b, _ in parts for g in b])))
-    for a in range(len(parts)):
-        for b in range(a + 1, len(parts)):
-            all_b = GeometrySet([*parts[b][0], *parts[b][1]])
+    manager.Apply(CollisionFilterDeclaration().ExcludeBetween(tip, GeometrySet(list(trial.between))))
+    for a in range(len(others)):
+        for b in range(a + 1, len(others)):
             manager.Apply(
                 CollisionFilterDeclaration()
-                .ExcludeBetween(GeometrySet(parts[a][1]), all_b)
-                .ExcludeBetween(GeometrySet(parts[a][0]), GeometrySet(parts[b][1]))
+                .ExcludeBetween(GeometrySet(others[a]), GeometrySet([trial.between[b], *others[b]]))
+                .ExcludeBetween(GeometrySet([trial.between[a]]), GeometrySet(others[b]))
             )
 
 
