@@ -17,6 +17,13 @@ default guess, Ipopt as the adapter sets it up) this section reports
 Ipopt regularises the Hessian (``delta_w``) until the KKT matrix has the right inertia, so the
 group with the most negative eigenvalue is the one that sets ``delta_w`` and costs the extra
 factorisations.
+
+Then, at the returned plan of ``study.solve`` for the seed task (Euler and collocation, both
+friction models), the degeneracy of its branch NLP, the problem the polish solves
+(:func:`active_rank`): how many rows and bounds are active there, the rank of their gradients,
+and, per group, the ones a pivoted QR of those gradients finds dependent on the others.
+Dependent active constraints break LICQ: their multipliers are not unique, and Ipopt then
+regularises the constraint block (``delta_c``) and converges slowly near the solution.
 """
 
 from __future__ import annotations
@@ -29,6 +36,8 @@ from pathlib import Path
 import numpy as np
 
 CASES = (("euler", 10), ("euler", 40), ("collocation", 10))
+PLANS = (("euler", "seed"), ("euler", "complementarity"), ("collocation", "seed"), ("collocation", "complementarity"))
+ACTIVE_TOL = 1e-7  # a row or bound within this of its bound is active (units of the row)
 SIGMA = 1e-2
 ITERATES = (5, 15, 40)
 
@@ -110,6 +119,54 @@ def _log_counts(text: str) -> tuple[int, float, float]:
     return trials, share, (statistics.median(regularised) if regularised else float("nan"))
 
 
+def active_rank(mpcc, x: np.ndarray, tol: float = ACTIVE_TOL) -> dict:
+    """The degeneracy of the branch NLP that the point ``x`` of ``mpcc`` identifies (each pair's
+    smaller side fixed at 0; :class:`problems.relaxation.Branches`): ``active`` rows and bounds
+    (equalities, and inequalities and bounds within ``tol`` of a side), the ``rank`` of their
+    gradients, and ``dependent``: per group (row label without its index, ``bound:<block>``), the
+    constraints a QR with column pivoting of the gradients leaves out of a basis. The count
+    ``active - rank`` does not depend on which ones the pivoting leaves out."""
+    import scipy.linalg as sla
+
+    from problems.relaxation import Branches
+
+    g, h = mpcc.pair_values(x)
+    nlp = Branches(mpcc).nlp(g <= h)
+    F = nlp.functions
+    gv, J = F.constraints(x, nlp.p_value), F.jacobian(x, nlp.p_value).toarray()
+    rows = np.flatnonzero((np.abs(gv - nlp.lbg) <= tol) | (np.abs(gv - nlp.ubg) <= tol))
+    bounds = np.flatnonzero((np.abs(x - nlp.lbx) <= tol) | (np.abs(x - nlp.ubx) <= tol))
+    A = np.vstack([J[rows], np.eye(nlp.nx)[bounds]])
+    labels = [re.sub(r"[\[\]\d_,]+$", "", str(label)) for label in mpcc.meta.get("row_labels", ["row"] * mpcc.ng)]
+    labels += ["branch"] * (nlp.ng - len(labels))
+    block_of = np.empty(nlp.nx, dtype=object)
+    for name, block in mpcc.blocks.items():
+        block_of[np.asarray(block.indices).ravel()] = f"bound:{name}"
+    names = [labels[r] for r in rows] + [str(block_of[b]) for b in bounds]
+    _, R, piv = sla.qr(A.T, pivoting=True, mode="economic")
+    d = np.abs(np.diag(R))
+    rank = int(np.sum(d > 1e-8 * d[0])) if d.size else 0
+    dependent: dict[str, int] = {}
+    for i in piv[rank:]:
+        dependent[names[i]] = dependent.get(names[i], 0) + 1
+    return {"active": len(names), "rank": rank, "variables": nlp.nx, "dependent": dependent}
+
+
+def _degeneracy_rows() -> list[str]:
+    from study import solve
+
+    rows = []
+    for transcription, friction in PLANS:
+        rec = solve("seed", "ipopt", transcription=transcription, friction=friction, with_fidelity=False)
+        info = active_rank(rec.mpcc, rec.x)
+        worst = ", ".join(f"{k} {v}" for k, v in sorted(info["dependent"].items(), key=lambda kv: -kv[1]))
+        rows.append(
+            f"| {transcription} | {friction} | {rec.mpcc.meta['knots']} | {info['variables']} | {info['active']} "
+            f"| {info['rank']} | {info['active'] - info['rank']} | {worst or '-'} |"
+        )
+    return rows
+
+
 def section() -> list[str]:
     out = [
         "\n## Ipopt's first stage: time, regularisation and the curvature of each group of rows\n",
@@ -146,5 +203,12 @@ def section() -> list[str]:
         "| transcription | N | iterate | rows | largest multiplier | smallest eigenvalue of their Hessian share |",
         "|---|---|---|---|---|---|",
         *curvature_rows,
+        "",
+        'The seed task\'s plan (`study.solve("seed", "ipopt", transcription=T, friction=F)`, without refinement) '
+        "and the branch NLP it identifies: its active rows and bounds, the rank of their gradients, and the "
+        "dependent ones per group (a pivoted QR; `study.bench.curvature.active_rank`).\n",
+        "| transcription | friction | N | variables | active | rank | dependent | dependent per group |",
+        "|---|---|---|---|---|---|---|---|",
+        *_degeneracy_rows(),
     ]
     return out
