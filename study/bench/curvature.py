@@ -139,7 +139,7 @@ def active_rank(mpcc, x: np.ndarray, tol: float = ACTIVE_TOL) -> dict:
     A = np.vstack([J[rows], np.eye(nlp.nx)[bounds]])
     labels = [re.sub(r"[\[\]\d_,]+$", "", str(label)) for label in mpcc.meta.get("row_labels", ["row"] * mpcc.ng)]
     labels += ["branch"] * (nlp.ng - len(labels))
-    block_of = np.empty(nlp.nx, dtype=object)
+    block_of = np.full(nlp.nx, "bound", dtype=object)
     for name, block in mpcc.blocks.items():
         block_of[np.asarray(block.indices).ravel()] = f"bound:{name}"
     names = [labels[r] for r in rows] + [str(block_of[b]) for b in bounds]

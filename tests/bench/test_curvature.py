@@ -33,6 +33,7 @@ def test_the_cone_apex_has_one_dependent_constraint():
     info = active_rank(_cone(), np.array([0.0, 0.0, 1.0]))
     assert info["active"] == 3 and info["rank"] == 2
     assert sum(info["dependent"].values()) == 1
+    assert set(info["dependent"]) <= {"cone", "bound"}  # rows by their label, bounds of an unnamed block as such
 
 
 def test_inside_the_cone_nothing_is_dependent():
