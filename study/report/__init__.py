@@ -114,11 +114,22 @@ def _findings(df: pd.DataFrame, by_solver: pd.DataFrame, by_sched: pd.DataFrame)
     return out
 
 
+def trial_view(trial: dict[str, Any]):
+    """A stored execution trial as :func:`figures.execution` reads an
+    :class:`~study.execution.simulator.Outcome`: its logged trajectory, its verdict and its
+    sliders' final errors by name (none for one slider)."""
+    from types import SimpleNamespace
+
+    return SimpleNamespace(
+        trajectory=np.asarray(trial["trajectory"], float),
+        success=trial["success"],
+        sliders=dict(trial.get("sliders") or {}),
+    )
+
+
 def _execution(out: Path, study: dict[str, Any], records: list[dict[str, Any]]) -> list[str]:
     """The execution axis: ``execution.csv`` (one row per trial), ``summary_execution.csv``,
     the success-rate figure, the seed plan executed open loop, and the report's section."""
-    from types import SimpleNamespace
-
     from study.campaign.execution_grid import load_executions
 
     keys = study.get("execution_keys")
@@ -169,7 +180,7 @@ def _execution(out: Path, study: dict[str, Any], records: list[dict[str, Any]]) 
             continue
         t = d["trials"][0]
         frame = pd.DataFrame(by_key[j["run_key"]]["plan"])
-        done = SimpleNamespace(trajectory=np.asarray(t["trajectory"], float), success=t["success"])
+        done = trial_view(t)
         name = f"execution_seed_{j['friction']}.png"
         if _write_png(fig / name, figures.execution(frame, [done], "open-loop")):
             cap = (

@@ -334,6 +334,17 @@ def test_report_is_written_from_records(tmp_path):
         assert (tmp_path / f).exists(), f
 
 
+def test_the_reports_execution_figure_draws_a_stored_trial():
+    # the report draws the nominal open-loop trial from its stored record, not from a simulator Outcome
+    from study.report import figures, trial_view
+
+    t = np.linspace(0.0, 1.0, 5)
+    frame = pd.DataFrame({"t": t, "x_s": 0.1 * t, "y_s": 0.0 * t, "theta_s": 0.0 * t})
+    stored = {"trajectory": np.c_[t, 0.1 * t, 0.0 * t, 0.0 * t, 0.1 * t - 0.05, 0.0 * t].tolist(), "success": True}
+    png = figures.execution(frame, [trial_view(stored)], "open-loop")
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+
+
 # ------------------------------------------------------------------ execution axis
 @pytest.mark.slow
 @pytest.mark.skipif("snopt" in solvers.MISSING, reason="Drake not installed")
