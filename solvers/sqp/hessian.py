@@ -187,17 +187,31 @@ class ConvexifiedHessian:
             A[self.aug_flat] = J_data[self.aug_k]
             A = A.reshape(nb, R, s)
             AtA = np.einsum("bri,brj->bij", A, A)
-            neg = np.stack(
-                [np.minimum(np.linalg.eigvalsh(D + r * AtA), 0.0).sum(axis=1) for r in self.rho_grid]
-            )  # (grid, blocks), <= 0
-            good = neg >= 2.0 * neg[-1] - 1e-12 * (1.0 + np.abs(neg[-1]))
-            rho_b = self.rho_grid[np.argmax(good, axis=0)]
+            rho_b = self._row_weights(D, AtA)
             D = D + rho_b[:, None, None] * AtA
             self.row_rho = np.where(self.row_block >= 0, rho_b[self.row_block], 0.0)
         w, V = np.linalg.eigh(D)
         w = np.where(w < 0.0, self.mirror_scale * np.abs(w), w)  # at least the floor, below
         w = np.maximum(w, self.floor) + tau_floor
         return np.einsum("bij,bj,bkj->bik", V, w, V, optimize=True)
+
+    def _row_weights(self, D: np.ndarray, AtA: np.ndarray) -> np.ndarray:
+        """``rho_b`` per block: the smallest value on ``rho_grid`` whose negative eigenvalue mass
+        of ``D_b + rho A_b'A_b`` is within twice that at the grid's largest. The grid is walked
+        upwards and a block leaves it at its first such value, so only the blocks still looking
+        are decomposed (the same values as decomposing every block at every rho)."""
+        grid = self.rho_grid
+        top = np.minimum(np.linalg.eigvalsh(D + grid[-1] * AtA), 0.0).sum(axis=1)  # <= 0
+        rho_b = np.full(D.shape[0], grid[-1])
+        looking = np.arange(D.shape[0])
+        for r in grid[:-1]:
+            if not looking.size:
+                break
+            neg = np.minimum(np.linalg.eigvalsh(D[looking] + r * AtA[looking]), 0.0).sum(axis=1)
+            good = neg >= 2.0 * top[looking] - 1e-12 * (1.0 + np.abs(top[looking]))
+            rho_b[looking[good]] = r
+            looking = looking[~good]
+        return rho_b
 
     def values(self, H_data: np.ndarray, tau_floor: float = 0.0, J_data: np.ndarray | None = None) -> np.ndarray:
         """P entries (in ``rows, cols`` order) of the convexified Hessian; sets ``self.tau``

@@ -65,6 +65,32 @@ def test_equality_rows_inside_a_block_convexify_it_without_changing_its_reduced_
     assert (U0 + sp.triu(U0, 1).T).toarray()[0, 0] == pytest.approx(4.0)
 
 
+def test_each_blocks_row_weight_is_the_smallest_on_the_grid_within_twice_the_largest_ones_negative_mass():
+    import scipy.sparse as sp
+
+    rng = np.random.default_rng(11)
+    blocks, rows = [], []
+    for _ in range(8):  # indefinite 3x3 blocks, each with one equality row inside it
+        M = rng.normal(size=(3, 3))
+        blocks.append(M + M.T)
+        rows.append(rng.normal(size=3))
+    H = sp.block_diag(blocks, format="csc")
+    J = sp.block_diag([r[None, :] for r in rows], format="csc")
+    model = ConvexifiedHessian(H, mirror_scale=1.0)
+    model.attach_rows(J, np.ones(len(rows), bool))
+    model.values(H.data, 0.0, J.data)
+
+    def negative_mass(D):
+        return np.minimum(np.linalg.eigvalsh(D), 0.0).sum()
+
+    grid = model.rho_grid
+    for b, (D, a) in enumerate(zip(blocks, rows, strict=True)):
+        top = negative_mass(D + grid[-1] * np.outer(a, a))
+        want = next(r for r in grid if negative_mass(D + r * np.outer(a, a)) >= 2.0 * top - 1e-12 * (1 + abs(top)))
+        assert model.row_rho[b] == want
+    assert len(set(model.row_rho)) > 1  # the blocks stop at different weights
+
+
 def test_large_hessian_components_are_convexified():
     """A chain-coupled indefinite Hessian (one component larger than block_max, as collocation
     gives) becomes positive definite; the Gershgorin rule shifts each variable on its own."""
