@@ -200,14 +200,18 @@ class ConvexifiedHessian:
         of ``D_b + rho A_b'A_b`` is within twice that at the grid's largest. The grid is walked
         upwards and a block leaves it at its first such value, so only the blocks still looking
         are decomposed (the same values as decomposing every block at every rho)."""
+
+        def negative_mass(M: np.ndarray) -> np.ndarray:  # per block, <= 0
+            return np.minimum(np.linalg.eigvalsh(M), 0.0).sum(axis=1)
+
         grid = self.rho_grid
-        top = np.minimum(np.linalg.eigvalsh(D + grid[-1] * AtA), 0.0).sum(axis=1)  # <= 0
+        top = negative_mass(D + grid[-1] * AtA)
         rho_b = np.full(D.shape[0], grid[-1])
         looking = np.arange(D.shape[0])
         for r in grid[:-1]:
             if not looking.size:
                 break
-            neg = np.minimum(np.linalg.eigvalsh(D[looking] + r * AtA[looking]), 0.0).sum(axis=1)
+            neg = negative_mass(D[looking] + r * AtA[looking])
             good = neg >= 2.0 * top[looking] - 1e-12 * (1.0 + np.abs(top[looking]))
             rho_b[looking[good]] = r
             looking = looking[~good]

@@ -116,15 +116,10 @@ def _findings(df: pd.DataFrame, by_solver: pd.DataFrame, by_sched: pd.DataFrame)
 
 def trial_view(trial: dict[str, Any]):
     """A stored execution trial as :func:`figures.execution` reads an
-    :class:`~study.execution.simulator.Outcome`: its logged trajectory, its verdict and its
-    sliders' final errors by name (none for one slider)."""
+    :class:`~study.execution.simulator.Outcome`: its logged trajectory and its verdict."""
     from types import SimpleNamespace
 
-    return SimpleNamespace(
-        trajectory=np.asarray(trial["trajectory"], float),
-        success=trial["success"],
-        sliders=dict(trial.get("sliders") or {}),
-    )
+    return SimpleNamespace(trajectory=np.asarray(trial["trajectory"], float), success=trial["success"])
 
 
 def _execution(out: Path, study: dict[str, Any], records: list[dict[str, Any]]) -> list[str]:

@@ -292,11 +292,13 @@ def drift(df: pd.DataFrame, title: str) -> bytes | None:
 
 def execution(frame: pd.DataFrame, outcomes: list, controller: str) -> bytes:
     """The planned slider path and angle (``trajectory.csv`` rows) against each executed
-    trial's (:class:`study.execution.simulator.Outcome`), overlaid; green trials succeeded.
-    With several sliders, every slider's (the outcomes name them)."""
+    trial's (``trajectory``, ``success``: a :class:`study.execution.simulator.Outcome` or a stored
+    trial), overlaid; green trials succeeded. With several sliders (the plan's ``theta_<name>``
+    columns), every slider's, in the order of the plan's columns and of the logged poses."""
     fig, (ax_xy, ax_th) = plt.subplots(1, 2, figsize=(10, 4.2))
-    names = list(outcomes[0].sliders) if outcomes and outcomes[0].sliders else []
-    cols = [(f"x_{n}", f"y_{n}", f"theta_{n}") for n in names] or [("x_s", "y_s", "theta_s")]
+    sliders = [c.removeprefix("theta_") for c in frame.columns if c.startswith("theta_")]
+    cols = [(f"x_{n}", f"y_{n}", f"theta_{n}") for n in sliders]
+    names = sliders if sliders != ["s"] else []
     for i, (cx, cy, ct) in enumerate(cols):
         label = None if i else "plan"
         ax_xy.plot(1e3 * frame[cx], 1e3 * frame[cy], "k-", lw=2, label=label)
